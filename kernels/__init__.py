@@ -1,0 +1,1 @@
+"""Warp kernels of warpmill: contact law, neighbour search, contacts, integration."""

@@ -1,0 +1,43 @@
+"""The physics a scene needs, as compile-time flags of the generated kernels."""
+
+
+from dataclasses import dataclass
+
+import warp as wp
+
+
+@dataclass(frozen=True)
+class Features:
+    """Which terms a kernel is built with (each False compiles the term out)."""
+
+    dim: int = 2
+    """2: planar discs (x, y translation, z spin); 3: spheres."""
+    float64: bool = False
+    """Scalar type of positions, velocities and forces."""
+    friction: bool = True
+    """Tangential spring, dashpot and Coulomb slider with contact history."""
+    clip_normal: bool = False
+    """Clip the normal force at zero (no attraction)."""
+    shell: bool = True
+    """A circular shell of radius R about the mill axis."""
+    segments: bool = True
+    """Lifter faces / polyline edges and their convex corners."""
+    endwalls: bool = False
+    """Flat end walls at z = 0 and z = L (full 3D mill)."""
+    periodic: bool = False
+    """Periodic along z with period T (slab)."""
+
+    @property
+    def float_t(self):
+        return wp.float64 if self.float64 else wp.float32
+
+    @property
+    def vec3(self):
+        return wp.types.vector(3, dtype=self.float_t)
+
+    def label(self) -> str:
+        parts = [f"{self.dim}d", "f64" if self.float64 else "f32"]
+        for name in ("friction", "clip_normal", "shell", "segments", "endwalls", "periodic"):
+            if getattr(self, name):
+                parts.append(name)
+        return "-".join(parts)

@@ -1,0 +1,111 @@
+"""The contact law: linear spring-dashpot with a Coulomb slider (SPEC §1).
+
+One pure ``wp.func`` serves ball-ball and ball-liner contacts alike (a liner is
+a partner of infinite mass: the caller passes m* = m_i).
+
+normal:      F_n = k_n delta + c_n v_app,     c_n = 2 zeta sqrt(m* k_n),
+             zeta = -ln e / sqrt(pi^2 + ln^2 e)
+tangential:  xi <- R(xi) + v_t dt              (incremental spring; R rotates the
+                                                history onto the current tangent
+                                                plane and keeps its length)
+             F_t = -k_s xi - c_t v_t,         c_t = 2 zeta sqrt(m* k_s)
+             |F_t| <= mu F_n: when it slides, F_t is capped at mu F_n and the
+             spring is reset to carry the capped force (xi = -F_t / k_s).
+
+Clipping (``clip_normal``): when on, F_n < 0 (attraction at the end of a damped
+contact) is set to 0; when off, restitution of a head-on impact is exactly e.
+
+Energy bookkeeping is exact per step so that the dissipation route to mill power
+(SPEC §2) closes: the normal dashpot dissipates (F_n - k_n delta) v_app dt; the
+tangential part dissipates the work of F_t on the sliding velocity minus what the
+tangential spring stored in the step.
+"""
+
+
+import functools
+
+import warp as wp
+
+
+@functools.cache
+def make_law(float_t, friction: bool, clip_normal: bool):
+    """Build the contact law for scalar type ``float_t`` (wp.float32 / wp.float64).
+
+    ``friction`` False compiles out the tangential spring, dashpot and slider.
+    Returns ``(ContactOut, contact_law)``.
+    """
+    vec3 = wp.types.vector(3, dtype=float_t)
+
+    @wp.struct
+    class ContactOut:
+        force: vec3
+        """Force on the ball from its partner [N]."""
+        hist: vec3
+        """Updated tangential spring history xi [m]."""
+        diss_n: float_t
+        """Energy dissipated in the normal direction during this step [J]."""
+        diss_t: float_t
+        """Energy dissipated tangentially (dashpot and sliding) during this step [J]."""
+        energy: float_t
+        """Elastic energy stored in the contact after the step [J]."""
+
+    @wp.func
+    def contact_law(
+        n: vec3,
+        overlap: float_t,
+        v_rel: vec3,
+        hist: vec3,
+        m_eff: float_t,
+        k_n: float_t,
+        k_s: float_t,
+        zeta: float_t,
+        mu: float_t,
+        dt: float_t,
+    ) -> ContactOut:
+        """n: unit normal from partner to ball; overlap > 0 [m]; v_rel: ball velocity
+        relative to the partner at the contact point [m/s]; hist: xi [m]."""
+        zero = float_t(0.0)
+        half = float_t(0.5)
+        out = ContactOut()
+        vn = wp.dot(v_rel, n)
+        v_app = -vn
+        c_n = float_t(2.0) * zeta * wp.sqrt(m_eff * k_n)
+        f_n = k_n * overlap + c_n * v_app
+        if wp.static(clip_normal):
+            f_n = wp.max(f_n, zero)
+        out.diss_n = (f_n - k_n * overlap) * v_app * dt
+        out.energy = half * k_n * overlap * overlap
+        force = n * f_n
+        out.hist = vec3(zero, zero, zero)
+        out.diss_t = zero
+        if wp.static(friction):
+            v_t = v_rel - n * vn
+            h_len = wp.length(hist)
+            h = hist - n * wp.dot(hist, n)
+            h_proj = wp.length(h)
+            if h_proj > zero:
+                h = h * (h_len / h_proj)
+            h_new = h + v_t * dt
+            c_t = float_t(2.0) * zeta * wp.sqrt(m_eff * k_s)
+            f_t = -k_s * h_new - c_t * v_t
+            f_max = zero
+            if f_n > zero:
+                f_max = mu * f_n
+            ft_len = wp.length(f_t)
+            if ft_len > f_max:
+                if ft_len > zero:
+                    f_t = f_t * (f_max / ft_len)
+                if k_s > zero:
+                    h_new = -f_t / k_s
+                else:
+                    h_new = vec3(zero, zero, zero)
+            e_old = half * k_s * h_len * h_len
+            e_new = half * k_s * wp.dot(h_new, h_new)
+            out.diss_t = -wp.dot(f_t, v_t) * dt - (e_new - e_old)
+            out.energy = out.energy + e_new
+            out.hist = h_new
+            force = force + f_t
+        out.force = force
+        return out
+
+    return ContactOut, contact_law

@@ -1,0 +1,164 @@
+"""Neighbour search: Warp hash grid plus a Verlet list with a skin.
+
+A pair (i, j) of one world enters ball i's list when |x_i - x_j| < r_i + r_j + skin.
+The list is rebuilt when a ball has moved more than skin / 2 since the last build
+(then no pair can come into contact unseen).  Each row has a fixed capacity;
+``nbr_count`` holds the true count even past the capacity, so the host sees an
+overflow, re-allocates and rebuilds: no contact is ever dropped.
+
+The tangential history of a pair is carried from the old list to the new one,
+so a rebuild does not reset a lasting contact.
+
+Worlds (independent mills of one batch) are placed side by side in the grid's
+space by a per-world offset, so their balls never meet.  In a periodic slab the
+query is repeated at the ball's image one period up or down; the slab thickness
+is at least twice the cut-off, so a pair is found through one image at most.
+"""
+
+
+import functools
+
+import warp as wp
+
+from .features import Features
+
+
+@functools.cache
+def make_neighbor_kernels(feat: Features):
+    float_t = feat.float_t
+    vec3 = feat.vec3
+
+    @wp.kernel(module="unique")
+    def grid_points(
+        x_in: wp.array(dtype=vec3),
+        ball_world: wp.array(dtype=int),
+        world_origin: wp.array(dtype=wp.vec3),
+        pts_out: wp.array(dtype=wp.vec3),
+    ):
+        i = wp.tid()
+        p = x_in[i]
+        pts_out[i] = wp.vec3(float(p[0]), float(p[1]), float(p[2])) + world_origin[ball_world[i]]
+
+    @wp.func
+    def add_candidate(
+        i: int,
+        j: int,
+        shift: float_t,
+        xi: vec3,
+        ri: float_t,
+        skin: float_t,
+        count: int,
+        x_in: wp.array(dtype=vec3),
+        radius: wp.array(dtype=float_t),
+        nbr_old: wp.array2d(dtype=int),
+        old_count: int,
+        hist_old: wp.array2d(dtype=vec3),
+        nbr_out: wp.array2d(dtype=int),
+        hist_out: wp.array2d(dtype=vec3),
+    ) -> int:
+        """Append j to i's list when within cut-off; returns the new count."""
+        d = xi - x_in[j]
+        d = vec3(d[0], d[1], d[2] + shift)
+        cut = ri + radius[j] + skin
+        if wp.dot(d, d) < cut * cut:
+            if count < nbr_out.shape[1]:
+                nbr_out[i, count] = j
+                zero = float_t(0.0)
+                h = vec3(zero, zero, zero)
+                if wp.static(feat.friction):
+                    for k in range(old_count):
+                        if nbr_old[i, k] == j:
+                            h = hist_old[i, k]
+                hist_out[i, count] = h
+            return count + 1
+        return count
+
+    @wp.kernel(module="unique")
+    def build_list_grid(
+        grid: wp.uint64,
+        offset: int,
+        # Model:
+        radius: wp.array(dtype=float_t),
+        ball_world: wp.array(dtype=int),
+        world_length: wp.array(dtype=float_t),
+        r_max: float_t,
+        skin: float_t,
+        # Data in:
+        x_in: wp.array(dtype=vec3),
+        pts: wp.array(dtype=wp.vec3),
+        nbr_old: wp.array2d(dtype=int),
+        count_old: wp.array(dtype=int),
+        hist_old: wp.array2d(dtype=vec3),
+        # Data out:
+        nbr_out: wp.array2d(dtype=int),
+        count_out: wp.array(dtype=int),
+        hist_out: wp.array2d(dtype=vec3),
+        x_build: wp.array(dtype=vec3),
+    ):
+        i = wp.tid() + offset
+        xi = x_in[i]
+        ri = radius[i]
+        zero = float_t(0.0)
+        old_count = wp.min(count_old[i], nbr_old.shape[1])
+        query_r = float(ri + r_max + skin)
+        count = int(0)
+        p = pts[i]
+        for j in wp.hash_grid_query(grid, p, query_r):
+            if j != i:
+                count = add_candidate(i, j, zero, xi, ri, skin, count, x_in, radius,
+                                      nbr_old, old_count, hist_old, nbr_out, hist_out)
+        if wp.static(feat.periodic):
+            period = world_length[ball_world[i]]
+            reach = ri + r_max + skin
+            if xi[2] < reach:
+                for j in wp.hash_grid_query(grid, p + wp.vec3(0.0, 0.0, float(period)), query_r):
+                    if j != i:
+                        count = add_candidate(i, j, period, xi, ri, skin, count, x_in, radius,
+                                              nbr_old, old_count, hist_old, nbr_out, hist_out)
+            if xi[2] > period - reach:
+                for j in wp.hash_grid_query(grid, p - wp.vec3(0.0, 0.0, float(period)), query_r):
+                    if j != i:
+                        count = add_candidate(i, j, -period, xi, ri, skin, count, x_in, radius,
+                                              nbr_old, old_count, hist_old, nbr_out, hist_out)
+        count_out[i] = count
+        x_build[i] = xi
+
+    @wp.kernel(module="unique")
+    def build_list_brute(
+        offset: int,
+        # Model:
+        radius: wp.array(dtype=float_t),
+        ball_world: wp.array(dtype=int),
+        world_length: wp.array(dtype=float_t),
+        skin: float_t,
+        # Data in:
+        x_in: wp.array(dtype=vec3),
+        nbr_old: wp.array2d(dtype=int),
+        count_old: wp.array(dtype=int),
+        hist_old: wp.array2d(dtype=vec3),
+        # Data out:
+        nbr_out: wp.array2d(dtype=int),
+        count_out: wp.array(dtype=int),
+        hist_out: wp.array2d(dtype=vec3),
+        x_build: wp.array(dtype=vec3),
+    ):
+        """O(N^2) list build: the oracle for the hash-grid build."""
+        i = wp.tid() + offset
+        xi = x_in[i]
+        ri = radius[i]
+        w = ball_world[i]
+        old_count = wp.min(count_old[i], nbr_old.shape[1])
+        count = int(0)
+        for j in range(x_in.shape[0]):
+            if j != i and ball_world[j] == w:
+                shift = float_t(0.0)
+                if wp.static(feat.periodic):
+                    period = world_length[w]
+                    dz = xi[2] - x_in[j][2]
+                    shift = -period * wp.floor(dz / period + float_t(0.5))
+                count = add_candidate(i, j, shift, xi, ri, skin, count, x_in, radius,
+                                      nbr_old, old_count, hist_old, nbr_out, hist_out)
+        count_out[i] = count
+        x_build[i] = xi
+
+    return grid_points, build_list_grid, build_list_brute

@@ -1,0 +1,1 @@
+"""Viewers of warpmill (live viser viewer, headless renderer): see issue 4."""

@@ -1,0 +1,1 @@
+"""warpmill: DEM engine for tumbling ball mills."""

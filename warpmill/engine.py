@@ -1,0 +1,318 @@
+"""The engine: a batch of mills stepped by Warp kernels, and the power probes.
+
+``Simulation`` owns the state (double-buffered positions, velocities, spins;
+the Verlet list with its tangential histories; the liner contact slots; the
+per-ball energy and torque accumulators) and advances it with one fused launch
+per step (``kernels/step.py``).  On the CPU the launch is split over two ball
+ranges run by two threads (Warp releases the GIL during a CPU launch); every
+kernel is gather-only, so the result does not depend on the split.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import warp as wp
+
+from warpmill.kernels.features import Features
+from warpmill.kernels.neighbors import make_neighbor_kernels
+from warpmill.kernels.step import make_step_kernel
+
+from .model import Model, build_model
+from .scene import Scene
+
+wp.config.quiet = True
+
+TWO_THREAD_MIN_BALLS = 600
+"""Below this many balls a second CPU thread costs more in hand-offs than it saves."""
+
+
+def _init_warp():
+    wp.init()
+
+
+class Simulation:
+    """A batch of mills on one device.
+
+    Parameters: ``scenes`` (one Scene or a list: one world each), optional
+    explicit ``positions``/``velocities``/``spins``/``diameters`` (one world),
+    ``threads`` (CPU: 1 or 2; default from the scene, 0 = auto), ``neighbor``
+    ("grid" = hash grid, "brute" = O(N^2) oracle build).
+    """
+
+    def __init__(
+        self,
+        scenes: Scene | list[Scene],
+        positions=None,
+        velocities=None,
+        spins=None,
+        diameters=None,
+        threads: int | None = None,
+        neighbor: str = "grid",
+        device: str | None = None,
+    ):
+        _init_warp()
+        self.model: Model = build_model(scenes, positions, diameters)
+        m = self.model
+        self.scenes = m.scenes
+        self.features: Features = m.features
+        self.device = wp.get_device(device or self.scenes[0].run.device)
+        self.float_t = self.features.float_t
+        self.vec3 = self.features.vec3
+        self.neighbor = neighbor
+        n = m.n_balls
+        if threads is None:
+            threads = self.scenes[0].run.threads
+        if not self.device.is_cpu:
+            threads = 1
+        elif threads == 0:
+            threads = 2 if (n >= TWO_THREAD_MIN_BALLS and (os.cpu_count() or 1) >= 2) else 1
+        self.threads = int(threads)
+        self._pool = ThreadPoolExecutor(1) if self.threads == 2 else None
+        self.dt = m.dt
+        self.step_index = 0
+        self.time = 0.0
+
+        dev = self.device
+        ft, v3 = self.float_t, self.vec3
+
+        def arr(a, dtype):
+            return wp.array(np.ascontiguousarray(a), dtype=dtype, device=dev)
+
+        self.radius = arr(m.radius, ft)
+        self.mass = arr(m.mass, ft)
+        self.inv_mass = arr(1.0 / m.mass, ft)
+        self.inv_inertia = arr(1.0 / m.inertia, ft)
+        self.ball_world = arr(m.ball_world.astype(np.int32), wp.int32)
+        self.omega_np = np.zeros(m.n_worlds)  # mills start at rest (settling)
+        self.theta0_np = np.zeros(m.n_worlds)
+        self.world_omega = arr(self.omega_np, wp.float64)
+        self.world_theta0 = arr(self.theta0_np, wp.float64)
+        self.world_shell_r = arr(m.world_shell_r, ft)
+        self.world_inner_r = arr(m.world_inner_r, ft)
+        self.world_length = arr(m.world_length, ft)
+        self.mat = arr(m.mat, ft)
+        self.seg_a = arr(m.seg_a if len(m.seg_a) else np.zeros((1, 3)), v3)
+        self.seg_b = arr(m.seg_b if len(m.seg_b) else np.ones((1, 3)), v3)
+        self.seg_start = arr(m.seg_start, wp.int32)
+        self.pts = arr(m.pts if len(m.pts) else np.zeros((1, 3)), v3)
+        self.pt_start = arr(m.pt_start, wp.int32)
+        self.world_origin = arr(m.world_origin, wp.vec3)
+        self.gravity = v3(*m.gravity)
+
+        x0 = m.x0 if positions is None else np.asarray(positions, float).reshape(-1, 3)
+        v0 = np.zeros((n, 3)) if velocities is None else np.asarray(velocities, float).reshape(-1, 3)
+        w0 = np.zeros((n, 3)) if spins is None else np.asarray(spins, float).reshape(-1, 3)
+        self.x = [arr(x0, v3), wp.zeros(n, dtype=v3, device=dev)]
+        self.v = [arr(v0, v3), wp.zeros(n, dtype=v3, device=dev)]
+        self.w = [arr(w0, v3), wp.zeros(n, dtype=v3, device=dev)]
+        self.cur = 0
+        self.force = wp.zeros(n, dtype=v3, device=dev)
+        self.torque = wp.zeros(n, dtype=v3, device=dev)
+        self.elastic = wp.zeros(n, dtype=ft, device=dev)
+        self.acc_torque = wp.zeros(n, dtype=wp.float64, device=dev)
+        self.acc_diss_n = wp.zeros(n, dtype=wp.float64, device=dev)
+        self.acc_diss_t = wp.zeros(n, dtype=wp.float64, device=dev)
+        self.move_flag = wp.zeros(2, dtype=wp.int32, device=dev)
+        self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
+        self.n_slots = 4 if self.features.friction else 1
+        self.wall_id = wp.full((n, self.n_slots), -1, dtype=wp.int32, device=dev)
+        self.wall_hist = wp.zeros((n, self.n_slots), dtype=v3, device=dev)
+        self.x_build = wp.zeros(n, dtype=v3, device=dev)
+        self.nbr_cap = 8 if self.features.dim == 2 else 16
+        self.nbr = [wp.zeros((n, self.nbr_cap), dtype=wp.int32, device=dev) for _ in range(2)]
+        self.nbr_hist = [wp.zeros((n, self.nbr_cap), dtype=v3, device=dev) for _ in range(2)]
+        self.nbr_count = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.nlist = 0
+        self.n_rebuilds = 0
+        self.r_max = float(m.radius.max())
+        cell = 2.0 * self.r_max + m.skin
+        dims = (128, 128, 4) if self.features.dim == 2 else (64, 64, 32)
+        self.grid = wp.HashGrid(*dims, device=dev)
+        self.grid_cell = cell
+        self.grid_pts = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.k_grid_points, self.k_build_grid, self.k_build_brute = make_neighbor_kernels(self.features)
+        self.k_step = make_step_kernel(self.features)
+        self.ball_world_np = m.ball_world
+        self.mass_world = np.bincount(m.ball_world, weights=m.mass, minlength=m.n_worlds)
+        self.build_neighbors()
+
+    # ------------------------------------------------------------------ launches
+    def _split(self, fn):
+        """Run fn(offset, count) over all balls, on one or two threads."""
+        n = self.model.n_balls
+        if self.threads == 2 and n >= 2:
+            half = n // 2
+            fut = self._pool.submit(fn, half, n - half, 1)
+            fn(0, half, 0)
+            fut.result()
+        else:
+            fn(0, n, 0)
+
+    def build_neighbors(self):
+        """Rebuild the Verlet list from the current positions, carrying histories."""
+        m = self.model
+        ft = self.float_t
+        old = self.nlist
+        new = 1 - old
+        x = self.x[self.cur]
+        while True:
+            if self.neighbor == "grid":
+                wp.launch(self.k_grid_points, dim=m.n_balls,
+                          inputs=[x, self.ball_world, self.world_origin, self.grid_pts], device=self.device)
+                self.grid.build(self.grid_pts, self.grid_cell)
+
+                def launch(off, cnt, slot):
+                    wp.launch(self.k_build_grid, dim=cnt, device=self.device, inputs=[
+                        self.grid.id, off, self.radius, self.ball_world, self.world_length, ft(self.r_max),
+                        ft(m.skin), x, self.grid_pts, self.nbr[old], self.nbr_count[old], self.nbr_hist[old],
+                        self.nbr[new], self.nbr_count[new], self.nbr_hist[new], self.x_build])
+            else:
+                def launch(off, cnt, slot):
+                    wp.launch(self.k_build_brute, dim=cnt, device=self.device, inputs=[
+                        off, self.radius, self.ball_world, self.world_length, ft(m.skin), x,
+                        self.nbr[old], self.nbr_count[old], self.nbr_hist[old],
+                        self.nbr[new], self.nbr_count[new], self.nbr_hist[new], self.x_build])
+            self._split(launch)
+            max_count = int(self.nbr_count[new].numpy().max()) if m.n_balls else 0
+            if max_count <= self.nbr_cap:
+                break
+            # overflow: grow both buffers (old keeps its rows), then build again
+            self._grow_neighbors(max_count + 4)
+        self.nlist = new
+        self.n_rebuilds += 1
+
+    def _grow_neighbors(self, cap: int):
+        n = self.model.n_balls
+        for b in range(2):
+            nb = wp.zeros((n, cap), dtype=wp.int32, device=self.device)
+            nh = wp.zeros((n, cap), dtype=self.vec3, device=self.device)
+            old_cap = self.nbr[b].shape[1]
+            nb_np = nb.numpy() if self.device.is_cpu else None
+            if nb_np is not None:
+                nb_np[:, :old_cap] = self.nbr[b].numpy()
+                nh.numpy()[:, :old_cap] = self.nbr_hist[b].numpy()
+            else:
+                nb.assign(np.pad(self.nbr[b].numpy(), ((0, 0), (0, cap - old_cap))))
+                nh.assign(np.pad(self.nbr_hist[b].numpy(), ((0, 0), (0, cap - old_cap), (0, 0))))
+            self.nbr[b], self.nbr_hist[b] = nb, nh
+        self.nbr_cap = cap
+
+    def _grow_slots(self):
+        k = self.n_slots * 2
+        ids = np.full((self.model.n_balls, k), -1, dtype=np.int32)
+        hist = np.zeros((self.model.n_balls, k, 3))
+        ids[:, : self.n_slots] = self.wall_id.numpy()
+        hist[:, : self.n_slots] = self.wall_hist.numpy()
+        self.wall_id = wp.array(ids, dtype=wp.int32, device=self.device)
+        self.wall_hist = wp.array(hist, dtype=self.vec3, device=self.device)
+        self.n_slots = k
+
+    def step(self, n_steps: int = 1):
+        """Advance n_steps time steps."""
+        m = self.model
+        ft = self.float_t
+        dt = ft(self.dt)
+        half_skin = ft(0.5 * m.skin)
+        for _ in range(n_steps):
+            a, b = self.cur, 1 - self.cur
+            lst = self.nlist
+            self.move_flag.zero_()
+
+            def launch(off, cnt, slot, a=a, b=b, lst=lst):
+                wp.launch(self.k_step, dim=cnt, device=self.device, inputs=[
+                    off, slot, self.step_index, dt, half_skin, self.gravity,
+                    self.radius, self.mass, self.inv_mass, self.inv_inertia, self.ball_world,
+                    self.world_omega, self.world_theta0, self.world_shell_r, self.world_inner_r,
+                    self.world_length, self.mat, self.seg_a, self.seg_b, self.seg_start, self.pts,
+                    self.pt_start,
+                    self.x[a], self.v[a], self.w[a], self.nbr[lst], self.nbr_count[lst], self.x_build,
+                    self.nbr_hist[lst], self.wall_id, self.wall_hist, self.acc_torque, self.acc_diss_n,
+                    self.acc_diss_t,
+                    self.x[b], self.v[b], self.w[b], self.force, self.torque, self.elastic,
+                    self.move_flag, self.overflow])
+
+            self._split(launch)
+            self.cur = b
+            self.step_index += 1
+            self.time += self.dt
+            flags = self.move_flag.numpy()
+            if flags.any():
+                self.build_neighbors()
+            if self.features.friction and self.overflow.numpy().any():
+                self.overflow.zero_()
+                self._grow_slots()
+
+    # ------------------------------------------------------------------ control
+    def set_omega(self, omega: np.ndarray | float):
+        """Set the liner's angular velocity about +z [rad/s] per world, keeping the
+        liner angle continuous."""
+        omega = np.broadcast_to(np.asarray(omega, dtype=np.float64), self.omega_np.shape).copy()
+        theta_now = self.liner_angle()
+        self.theta0_np = theta_now - omega * self.dt * self.step_index
+        self.omega_np = omega
+        self.world_omega.assign(self.omega_np)
+        self.world_theta0.assign(self.theta0_np)
+
+    def liner_angle(self) -> np.ndarray:
+        """Liner angle about +z [rad] per world at the current step."""
+        return self.theta0_np + self.omega_np * self.dt * self.step_index
+
+    # ------------------------------------------------------------------ read-out
+    def state_numpy(self):
+        """(positions, velocities, spins) as float64 numpy arrays, shape (n, 3)."""
+        c = self.cur
+        return (self.x[c].numpy().astype(np.float64), self.v[c].numpy().astype(np.float64),
+                self.w[c].numpy().astype(np.float64))
+
+    def take_accumulators(self):
+        """Per-world sums of the accumulators since the last call, then reset:
+        (liner torque impulse [N m s], normal dissipation [J], tangential dissipation [J])."""
+        nw = self.model.n_worlds
+        bw = self.ball_world_np
+        out = tuple(np.bincount(bw, weights=a.numpy(), minlength=nw)
+                    for a in (self.acc_torque, self.acc_diss_n, self.acc_diss_t))
+        for a in (self.acc_torque, self.acc_diss_n, self.acc_diss_t):
+            a.zero_()
+        return out
+
+    def energies(self):
+        """Per-world kinetic, potential (relative to y = 0) and elastic energy [J]."""
+        m = self.model
+        x, v, w = self.state_numpy()
+        bw = self.ball_world_np
+        nw = m.n_worlds
+        ke = 0.5 * m.mass * np.einsum("ij,ij->i", v, v) + 0.5 * m.inertia * np.einsum("ij,ij->i", w, w)
+        pe = -m.mass * (x @ m.gravity)
+        el = self.elastic.numpy().astype(np.float64)
+        return (np.bincount(bw, weights=ke, minlength=nw), np.bincount(bw, weights=pe, minlength=nw),
+                np.bincount(bw, weights=el, minlength=nw))
+
+    def centre_of_mass(self):
+        """Per-world centre of mass of the charge [m], shape (w, 3)."""
+        m = self.model
+        x = self.state_numpy()[0]
+        bw = self.ball_world_np
+        com = np.stack([np.bincount(bw, weights=m.mass * x[:, k], minlength=m.n_worlds) for k in range(3)], 1)
+        return com / self.mass_world[:, None]
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+
+def sync(device):
+    wp.synchronize_device(device)
+
+
+def elapsed(t0: float) -> float:
+    return time.perf_counter() - t0
+
+
+def revolutions_to_steps(periods: np.ndarray, revs: float, dt: float) -> int:
+    return int(math.ceil(float(np.max(periods)) * revs / dt))

@@ -1,0 +1,187 @@
+"""The static model of a batch of mills: balls, liners, materials, per world.
+
+Data flows scene -> model (this file) -> state stepped by the engine.  A single
+mill is a batch of one world.  Worlds of one batch share the dimension, the
+precision and the time step; each has its own speed, liner, materials and balls.
+
+Frames: the mill axis is z; x to the right, y up; "cw" turns clockwise seen from
++z (the feed end), so its angular velocity about +z is negative.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from warpmill.kernels.contacts import PAIR_BALL_BALL, PAIR_BALL_LINER  # noqa: F401  (documented indices)
+from warpmill.kernels.features import Features
+
+from . import physics
+from .fill import place_balls, slice_thickness
+from .geometry import LinerGeometry, build_liner
+from .scene import Scene, SceneError
+
+
+@dataclass
+class Model:
+    """Numpy arrays of the model; the engine copies them to the Warp device."""
+
+    features: Features
+    dt: float
+    """Time step [s]."""
+    skin: float
+    """Verlet skin [m]."""
+    scenes: list
+    radius: np.ndarray
+    """Ball radii [m], shape (n,)."""
+    mass: np.ndarray
+    """Ball masses [kg], shape (n,): the mass of the steel sphere, also in 2D."""
+    inertia: np.ndarray
+    """Moments of inertia [kg m^2], shape (n,): 2/5 m r^2 (3D), 1/2 m r^2 (2D disc)."""
+    ball_world: np.ndarray
+    """World of each ball, shape (n,)."""
+    x0: np.ndarray
+    """Initial positions [m], shape (n, 3)."""
+    world_omega: np.ndarray
+    """Operating angular velocity about +z [rad/s], shape (w,)."""
+    world_shell_r: np.ndarray
+    world_inner_r: np.ndarray
+    world_length: np.ndarray
+    """Axial extent of the simulated charge [m]: L (3D), slab period T, ball diameter (2D)."""
+    world_scale: np.ndarray
+    """Factor from the simulated slice to the whole mill length (L / slice)."""
+    mat: np.ndarray
+    """Per-world pair table, shape (2 w, 4): rows w*2 + pair, columns k_n, k_s, zeta, mu."""
+    seg_a: np.ndarray
+    seg_b: np.ndarray
+    seg_start: np.ndarray
+    pts: np.ndarray
+    pt_start: np.ndarray
+    world_origin: np.ndarray
+    """Offset of each world in the hash grid's space [m], shape (w, 3)."""
+    gravity: np.ndarray
+    liners: list = field(default_factory=list)
+
+    @property
+    def n_balls(self) -> int:
+        return len(self.radius)
+
+    @property
+    def n_worlds(self) -> int:
+        return len(self.world_omega)
+
+
+def _features(scenes: list[Scene], liners: list[LinerGeometry]) -> Features:
+    s0 = scenes[0]
+    for s in scenes[1:]:
+        if s.domain.dimension != s0.domain.dimension:
+            raise SceneError("domain.dimension: all worlds of a batch must share the dimension")
+        if s.run.precision != s0.run.precision:
+            raise SceneError("run.precision: all worlds of a batch must share the precision")
+    friction = any(
+        (m.friction > 0 and m.ks > 0) for s in scenes for m in (s.materials.ball_ball, s.materials.ball_liner)
+    )
+    dim = s0.domain.dimension
+    return Features(
+        dim=2 if dim == "2d" else 3,
+        float64=s0.run.precision == "float64",
+        friction=friction,
+        clip_normal=any(getattr(s.materials, "clip_normal", False) for s in scenes),
+        shell=any(g.shell_radius is not None for g in liners),
+        segments=any(len(g.segments) + len(g.points) > 0 for g in liners),
+        endwalls=dim == "3d",
+        periodic=dim == "slab",
+    )
+
+
+def build_model(
+    scenes: Scene | list[Scene],
+    positions: np.ndarray | None = None,
+    diameters: np.ndarray | None = None,
+) -> Model:
+    """Build the model of a batch; balls are placed by the fill unless ``positions``
+    (and ``diameters``) are given (single world only)."""
+    if isinstance(scenes, Scene):
+        scenes = [scenes]
+    for s in scenes:
+        s.validate()
+    liners = [build_liner(s) for s in scenes]
+    feat = _features(scenes, liners)
+    dt = min(s.time_step() for s in scenes)
+
+    radius, mass, inertia, world, xs = [], [], [], [], []
+    seg_a, seg_b, seg_start, pts, pt_start = [], [], [0], [], [0]
+    mat = np.zeros((2 * len(scenes), 4))
+    omega, shell_r, inner_r, length, scale = [], [], [], [], []
+    reach = 0.0
+    for w, (s, g) in enumerate(zip(scenes, liners)):
+        if positions is not None:
+            if len(scenes) != 1:
+                raise ValueError("explicit positions are for a single world")
+            x = np.asarray(positions, dtype=float).reshape(-1, 3)
+            d = (np.full(len(x), s.max_diameter()) if diameters is None
+                 else np.asarray(diameters, dtype=float).reshape(-1))
+        else:
+            rng = np.random.default_rng(s.run.seed + 7919 * w)
+            x, d = place_balls(s, g.inner_radius, rng)
+        r = 0.5 * d
+        m = np.array([physics.sphere_mass(di, s.media.density) for di in d])
+        k = 0.5 if feat.dim == 2 else 0.4
+        radius.append(r)
+        mass.append(m)
+        inertia.append(k * m * r * r)
+        world.append(np.full(len(d), w, dtype=np.int32))
+        xs.append(x)
+        for pair, pm in ((0, s.materials.ball_ball), (1, s.materials.ball_liner)):
+            mu = pm.friction if math.isfinite(pm.friction) else 1e30
+            mat[2 * w + pair] = (pm.kn, pm.ks, physics.damping_ratio(pm.restitution), mu)
+        omega.append(s.omega())
+        shell_r.append(g.shell_radius if g.shell_radius is not None else 0.0)
+        inner_r.append(g.inner_radius)
+        thick = slice_thickness(s)
+        length.append(thick)
+        scale.append(s.mill.length / thick)
+        for a, b in g.segments:
+            seg_a.append((a[0], a[1], 0.0))
+            seg_b.append((b[0], b[1], 0.0))
+        seg_start.append(len(seg_a))
+        for p in g.points:
+            pts.append((p[0], p[1], 0.0))
+        pt_start.append(len(pts))
+        reach = max(reach, g.outer_radius)
+
+    radius = np.concatenate(radius)
+    r_min = float(radius.min())
+    skin = 0.4 * r_min
+    cut = 2.0 * float(radius.max()) + skin
+    spacing = 2.0 * reach + 4.0 * cut
+    origin = np.zeros((len(scenes), 3))
+    origin[:, 0] = np.arange(len(scenes)) * spacing
+    g0 = scenes[0].mill.gravity
+    return Model(
+        features=feat,
+        dt=dt,
+        skin=skin,
+        scenes=scenes,
+        radius=radius,
+        mass=np.concatenate(mass),
+        inertia=np.concatenate(inertia),
+        ball_world=np.concatenate(world),
+        x0=np.concatenate(xs),
+        world_omega=np.array(omega, dtype=np.float64),
+        world_shell_r=np.array(shell_r),
+        world_inner_r=np.array(inner_r),
+        world_length=np.array(length),
+        world_scale=np.array(scale),
+        mat=mat,
+        seg_a=np.array(seg_a, dtype=float).reshape(-1, 3),
+        seg_b=np.array(seg_b, dtype=float).reshape(-1, 3),
+        seg_start=np.array(seg_start, dtype=np.int32),
+        pts=np.array(pts, dtype=float).reshape(-1, 3),
+        pt_start=np.array(pt_start, dtype=np.int32),
+        world_origin=origin,
+        gravity=np.array([0.0, -g0, 0.0]),
+        liners=liners,
+    )

@@ -1,0 +1,199 @@
+"""Running a mill: settle, turn, sample the three power routes, write frames.
+
+Power routes (SPEC §2), per world, for the simulated slice:
+
+1. torque route  P_T = Omega * T, T = mean axial torque of all liner contact
+   forces (shell, lifters, end walls) about the mill axis: the work the liner
+   does on the balls, integrated exactly over every step of a sample interval;
+2. balance route P_B = Omega * M g xbar, xbar the horizontal offset of the
+   charge's centre of mass (its torque arm under gravity), sampled;
+3. energy route  P_D = rate of energy dissipated in all contacts (normal and
+   tangential dashpots, sliding, springs lost when contacts end), integrated
+   exactly over every step.
+
+They agree on the time average at steady state: P_T - P_D = dE/dt and
+P_T - P_B = Omega dL/dt, whose means vanish.  Steady-state means are taken over
+revolutions [steady_start_rev, steady_end_rev) after rotation starts; their
+standard errors come from the spread of the per-revolution means.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .engine import Simulation
+from .scene import Scene
+
+SERIES = (
+    "time", "revolution", "liner_angle", "torque", "power_torque", "power_balance", "power_dissipation",
+    "dissipated_normal", "dissipated_tangential", "work_liner", "dissipated_energy",
+    "kinetic_energy", "potential_energy", "elastic_energy", "com_x", "com_y",
+)
+
+
+@dataclass
+class RunResult:
+    series: dict = field(default_factory=dict)
+    """name -> array (n_samples, n_worlds); units in warpmill.io.UNITS."""
+    steady: list = field(default_factory=list)
+    """Per world: steady-state means and standard errors of the powers."""
+    summary: dict = field(default_factory=dict)
+
+
+class Probe:
+    """Collects the time series of a Simulation at sample points."""
+
+    def __init__(self, sim: Simulation):
+        self.sim = sim
+        self.rows: list[dict] = []
+        self.t_last = sim.time
+        nw = sim.model.n_worlds
+        self.work = np.zeros(nw)
+        self.diss = np.zeros(nw)
+        self.t_rot = None  # time the rotation started
+        self.sim.take_accumulators()
+
+    def sample(self) -> dict:
+        sim = self.sim
+        dt_int = sim.time - self.t_last
+        imp, dn, dtn = sim.take_accumulators()
+        omega = sim.omega_np
+        torque = imp / dt_int if dt_int > 0 else np.zeros_like(imp)
+        self.work += omega * imp
+        self.diss += dn + dtn
+        ke, pe, el = sim.energies()
+        com = sim.centre_of_mass()
+        g = -sim.model.gravity[1]
+        rev = np.zeros_like(omega) if self.t_rot is None else (sim.time - self.t_rot) * np.abs(omega) / (2 * math.pi)
+        row = {
+            "time": np.full_like(omega, sim.time),
+            "revolution": rev,
+            "liner_angle": sim.liner_angle(),
+            "torque": torque,
+            "power_torque": omega * torque,
+            "power_balance": omega * sim.mass_world * g * com[:, 0],
+            "power_dissipation": (dn + dtn) / dt_int if dt_int > 0 else np.zeros_like(dn),
+            "dissipated_normal": dn,
+            "dissipated_tangential": dtn,
+            "work_liner": self.work.copy(),
+            "dissipated_energy": self.diss.copy(),
+            "kinetic_energy": ke,
+            "potential_energy": pe,
+            "elastic_energy": el,
+            "com_x": com[:, 0],
+            "com_y": com[:, 1],
+        }
+        self.t_last = sim.time
+        self.rows.append(row)
+        return row
+
+    def series(self) -> dict:
+        return {k: np.array([r[k] for r in self.rows]) for k in SERIES}
+
+
+def steady_state(series: dict, w: int, start_rev: float, end_rev: float) -> dict:
+    """Means of the three power routes over revolutions [start, end) of world w,
+    with standard errors from the per-revolution means."""
+    rev = series["revolution"][:, w]
+    sel = (rev > start_rev) & (rev <= end_rev + 1e-9)
+    out = {"n_samples": int(sel.sum())}
+    blocks = np.floor(rev[sel] - start_rev).astype(int)
+    for key in ("power_torque", "power_balance", "power_dissipation", "torque"):
+        vals = series[key][sel, w]
+        out[key] = float(vals.mean()) if len(vals) else float("nan")
+        means = [vals[blocks == b].mean() for b in np.unique(blocks)] if len(vals) else []
+        out[key + "_stderr"] = float(np.std(means, ddof=1) / math.sqrt(len(means))) if len(means) > 1 else float("nan")
+    return out
+
+
+def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation | None = None) -> RunResult:
+    """Settle the charge, turn the mill for the scene's revolutions, return the series.
+
+    ``progress``: None, or a callable(done_steps, total_steps).  ``writer``: a
+    ``warpmill.io.RunWriter`` (frames and series are appended as they come).
+    """
+    scenes = [scene] if isinstance(scene, Scene) else list(scene)
+    t_wall0 = time.perf_counter()
+    sim = sim or Simulation(scenes)
+    s0 = scenes[0]
+    dt = sim.dt
+    omega = np.array([s.omega() for s in scenes])
+    periods = 2 * math.pi / np.abs(omega)
+    settle_steps = int(math.ceil(s0.time.settle / dt))
+    rot_steps = int(math.ceil(max(s.time.revolutions for s in scenes) * periods.max() / dt))
+    sample_every = max(1, int(round(s0.time.sample_interval / dt)))
+    frame_every = max(1, int(round(s0.time.frame_interval / dt)))
+    total = settle_steps + rot_steps
+    probe = Probe(sim)
+    done = 0
+    t_compute = time.perf_counter()
+
+    def advance(n, phase_start):
+        nonlocal done
+        k = 0
+        while k < n:
+            since = sim.step_index - phase_start
+            chunk = min(sample_every - since % sample_every, frame_every - since % frame_every, n - k)
+            sim.step(chunk)
+            k += chunk
+            done += chunk
+            if (sim.step_index - phase_start) % sample_every == 0:
+                row = probe.sample()
+                if writer is not None:
+                    writer.append_series(row)
+            if writer is not None and (sim.step_index - phase_start) % frame_every == 0:
+                x, v, w = sim.state_numpy()
+                writer.append_frame(sim.time, sim.liner_angle(), x, v, w)
+            if progress is not None:
+                progress(done, total)
+
+    advance(settle_steps, 0)
+    sim.set_omega(omega)
+    probe.t_rot = sim.time
+    probe.sample()  # close the settling interval; its row is start-up
+    advance(rot_steps, sim.step_index)
+    wall = time.perf_counter() - t_wall0
+    compute = time.perf_counter() - t_compute
+    series = probe.series()
+    res = RunResult(series=series)
+    n = sim.model.n_balls
+    for w, s in enumerate(scenes):
+        end = s.time.steady_end_rev if s.time.steady_end_rev is not None else s.time.revolutions
+        st = steady_state(series, w, s.time.steady_start_rev, end)
+        scale = sim.model.world_scale[w]
+        thick = sim.model.world_length[w]
+        for key in ("power_torque", "power_balance", "power_dissipation"):
+            st[key + "_mill_W"] = st[key] * scale
+            st[key + "_mill_W_stderr"] = st[key + "_stderr"] * scale
+            st[key + "_W_per_m"] = st[key] / thick
+        res.steady.append(st)
+    res.summary = {
+        "n_balls": n,
+        "n_worlds": sim.model.n_worlds,
+        "dimension": s0.domain.dimension,
+        "device": str(sim.device),
+        "precision": s0.run.precision,
+        "threads": sim.threads,
+        "dt_s": dt,
+        "steps": int(sim.step_index),
+        "sim_time_s": float(sim.time),
+        "wall_time_s": wall,
+        "particle_steps_per_s": n * sim.step_index / compute if compute > 0 else 0.0,
+        "neighbor_rebuilds": int(sim.n_rebuilds),
+        "speed_rpm": s0.speed_rpm(),
+        "percent_critical": s0.percent_critical(),
+        "steady_revolutions": [s0.time.steady_start_rev,
+                               s0.time.steady_end_rev if s0.time.steady_end_rev is not None else s0.time.revolutions],
+        "slice_thickness_m": float(sim.model.world_length[0]),
+        "mill_length_m": s0.mill.length,
+    }
+    st0 = res.steady[0]
+    for key in ("power_torque", "power_balance", "power_dissipation"):
+        res.summary[key + "_W"] = st0[key + "_mill_W"]
+        res.summary[key + "_W_stderr"] = st0[key + "_mill_W_stderr"]
+        res.summary[key + "_W_per_m"] = st0[key + "_W_per_m"]
+    return res

@@ -1,0 +1,596 @@
+"""The scene: everything a warpmill run simulates (SPEC section 1), its validation and TOML form.
+
+All quantities are SI (m, s, kg, N, rad) unless a field says otherwise (rpm, %, degrees).
+The mill frame: axis = z, x right, y up; the cross-section is the x-y plane, seen from +z
+(the feed end) looking along -z.  ``default_scene()`` is the reference mill of the study.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import os
+import re
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from . import physics
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python < 3.11
+    import tomli as tomllib
+
+
+class SceneError(ValueError):
+    """A bad scene; the message names the field as a dotted path, its value and the allowed range."""
+
+
+PROFILES = {  # name: (height, top_width, bottom_width, face_angle) [m, m, m, deg]  (SPEC table)
+    "45": (0.015, 0.003, 0.033, 45.0),
+    "75": (0.015, 0.003, 0.020, 75.0),
+    "90": (0.015, 0.020, 0.020, 90.0),
+}
+
+
+@dataclass
+class Mill:
+    """Shell and drive.
+
+    radius (0.01, 20] m; length (0, 100] m; direction "cw" | "ccw" (seen from +z);
+    speed_percent_critical (0, 400] % of N_c, or speed_rpm (0, 1e4] rpm; the percent value is
+    used only when speed_rpm is None (a scene file or override that sets one clears the other);
+    gravity [0, 100] m/s^2, along -y.
+    """
+
+    radius: float = 0.2
+    length: float = 0.4
+    direction: str = "cw"
+    speed_percent_critical: float | None = 75.0
+    speed_rpm: float | None = None
+    gravity: float = 9.81
+
+
+@dataclass
+class PairMaterial:
+    """Linear spring-dashpot-slider of one contact pair: kn [1, 1e12] N/m, ks [0, 1e12] N/m,
+    restitution (0, 1], friction [0, 1e6] or inf (inf = no sliding)."""
+
+    kn: float
+    ks: float
+    restitution: float
+    friction: float
+
+
+@dataclass
+class Materials:
+    """Contact pairs; defaults are Table 1 of the study."""
+
+    ball_ball: PairMaterial = field(default_factory=lambda: PairMaterial(4e5, 3e5, 0.4, 0.4))
+    ball_liner: PairMaterial = field(default_factory=lambda: PairMaterial(4e5, 3e5, 0.5, 0.5))
+
+
+@dataclass
+class Liner:
+    """The liner: "lifters" (count lifters on a circular shell), "plain" (shell only) or "polyline".
+
+    profile "45" | "75" | "90" | "custom"; a named profile fixes height, top_width, bottom_width
+    and face_angle from ``PROFILES`` (the fields are refilled from the table); "custom" uses them:
+    height (0, R/2] m, top_width >= 0 m, bottom_width > 0 m, face_angle (0, 180) deg (leading face
+    against the shell; the trailing face follows, see warpmill.geometry). count [1, 200].
+    polyline_csv: CSV of x,y points [m] in the mill frame (closed, optional header line), or
+    polyline: the points inline; exactly one of the two for kind "polyline".
+    """
+
+    kind: str = "lifters"
+    profile: str = "45"
+    count: int = 12
+    height: float = 0.015
+    top_width: float = 0.003
+    bottom_width: float = 0.033
+    face_angle: float = 45.0
+    polyline_csv: str | None = None
+    polyline: list | None = None
+
+    def __post_init__(self):
+        if isinstance(self.profile, str) and self.profile in PROFILES:
+            self.height, self.top_width, self.bottom_width, self.face_angle = PROFILES[self.profile]
+
+    def dimensions(self) -> tuple[float, float, float, float]:
+        """(height, top_width, bottom_width, face_angle) that the geometry uses."""
+        if isinstance(self.profile, str) and self.profile in PROFILES:
+            return PROFILES[self.profile]
+        return (self.height, self.top_width, self.bottom_width, self.face_angle)
+
+
+@dataclass
+class Media:
+    """Grinding balls: diameter (0, mill radius) m, or sizes = [[diameter, number_fraction], ...]
+    (fractions > 0 summing to 1); density (0, 1e5] kg/m^3; filling_percent (0, 60] % of the mill
+    volume (bulk, voids included); count [1, 1e7] balls, which overrides filling_percent."""
+
+    diameter: float = 0.03
+    sizes: list | None = None
+    density: float = 7800.0
+    filling_percent: float | None = 30.0
+    count: int | None = None
+
+
+@dataclass
+class Domain:
+    """dimension "2d" | "slab" | "3d"; slab_thickness [m] of the periodic slab (default 3 x the
+    largest ball diameter, at least 2.5 x for the periodic minimum image, at most the mill length)."""
+
+    dimension: str = "2d"
+    slab_thickness: float | None = None
+
+
+@dataclass
+class Time:
+    """settle [0, 100] s before the drive starts; revolutions (0, 1e4]; dt [s] (None = automatic
+    t_c / steps_per_contact, steps_per_contact [10, 1e4]; a given dt must be <= t_c / 10);
+    steady state from steady_start_rev to steady_end_rev (None = revolutions), 0 <= start < end;
+    sample_interval (0, 1e3] s of the time series; frame_interval (0, 1e3] s of saved frames."""
+
+    settle: float = 0.5
+    revolutions: float = 5.0
+    dt: float | None = None
+    steps_per_contact: float = 40.0
+    steady_start_rev: float = 2.0
+    steady_end_rev: float | None = None
+    sample_interval: float = 0.002
+    frame_interval: float = 0.02
+
+
+@dataclass
+class Run:
+    """device "cpu" | "cuda" | "cuda:N"; precision "float32" | "float64"; seed >= 0;
+    threads 0 (auto), 1 or 2."""
+
+    device: str = "cpu"
+    precision: str = "float32"
+    seed: int = 0
+    threads: int = 0
+
+
+# ----------------------------------------------------------------------------- field rules
+def _g(x):
+    return f"{x:g}"
+
+
+class _Num:
+    def __init__(self, lo, hi, lo_open=False, hi_open=False, unit="", integer=False,
+                 optional=False, inf_ok=False):
+        self.lo, self.hi, self.lo_open, self.hi_open = lo, hi, lo_open, hi_open
+        self.unit, self.integer, self.optional, self.inf_ok = unit, integer, optional, inf_ok
+        self.kind = "int" if integer else "float"
+
+    def range(self):
+        s = f"{'(' if self.lo_open else '['}{_g(self.lo)}, {_g(self.hi)}{')' if self.hi_open else ']'}"
+        return s + (" or inf" if self.inf_ok else "") + (f" {self.unit}" if self.unit else "")
+
+    def coerce(self, v):
+        if isinstance(v, bool):
+            return v
+        if self.integer and isinstance(v, float) and v.is_integer():
+            return int(v)
+        if not self.integer and isinstance(v, int):
+            return float(v)
+        return v
+
+    def check(self, path, v):
+        if v is None:
+            if self.optional:
+                return
+            raise SceneError(f"{path} = None: must be set, in {self.range()}")
+        typ = numbers.Integral if self.integer else numbers.Real
+        if isinstance(v, bool) or not isinstance(v, typ):
+            want = "an integer" if self.integer else "a number"
+            raise SceneError(f"{path} = {v!r}: must be {want} in {self.range()}")
+        if self.inf_ok and v == math.inf:
+            return
+        lo_ok = v > self.lo if self.lo_open else v >= self.lo
+        hi_ok = v < self.hi if self.hi_open else v <= self.hi
+        if not (lo_ok and hi_ok):
+            raise SceneError(f"{path} = {v!r}: must be in {self.range()}")
+
+
+class _Choice:
+    kind = "str"
+
+    def __init__(self, *options):
+        self.options = options
+
+    def coerce(self, v):
+        return str(v) if isinstance(v, int) and not isinstance(v, bool) and str(v) in self.options else v
+
+    def check(self, path, v):
+        if not isinstance(v, str) or v not in self.options:
+            raise SceneError(f"{path} = {v!r}: must be one of {', '.join(map(repr, self.options))}")
+
+
+class _Device(_Choice):
+    def check(self, path, v):
+        if not isinstance(v, str) or not re.fullmatch(r"cpu|cuda(:\d+)?", v):
+            raise SceneError(f"{path} = {v!r}: must be 'cpu', 'cuda' or 'cuda:N'")
+
+
+class _Path(_Choice):
+    def coerce(self, v):
+        return v
+
+    def check(self, path, v):
+        if v is not None and (not isinstance(v, (str, os.PathLike)) or not str(v)):
+            raise SceneError(f"{path} = {v!r}: must be a file path (string) or unset")
+
+
+class _Pairs:
+    kind = "pairs"
+
+    def __init__(self, what):
+        self.what = what
+
+    def coerce(self, v):
+        return v
+
+    def check(self, path, v):
+        if v is None:
+            return
+        try:
+            rows = [list(r) for r in v]
+            ok = len(rows) > 0 and all(len(r) == 2 for r in rows) and all(
+                isinstance(x, numbers.Real) and not isinstance(x, bool) and math.isfinite(x)
+                for r in rows for x in r)
+        except TypeError:
+            ok = False
+        if not ok:
+            raise SceneError(f"{path} = {v!r}: must be a non-empty list of [{self.what}] pairs of numbers")
+
+
+_PAIR = {"kn": _Num(1, 1e12, unit="N/m"), "ks": _Num(0, 1e12, unit="N/m"),
+         "restitution": _Num(0, 1, lo_open=True), "friction": _Num(0, 1e6, inf_ok=True)}
+_SCHEMA = {
+    "mill": {"radius": _Num(0.01, 20, lo_open=True, unit="m"), "length": _Num(0, 100, lo_open=True, unit="m"),
+             "direction": _Choice("cw", "ccw"),
+             "speed_percent_critical": _Num(0, 400, lo_open=True, unit="% of critical", optional=True),
+             "speed_rpm": _Num(0, 1e4, lo_open=True, unit="rpm", optional=True),
+             "gravity": _Num(0, 100, unit="m/s^2")},
+    "liner": {"kind": _Choice("lifters", "plain", "polyline"), "profile": _Choice("45", "75", "90", "custom"),
+              "count": _Num(1, 200, integer=True), "height": _Num(0, 20, lo_open=True, unit="m"),
+              "top_width": _Num(0, 40, unit="m"), "bottom_width": _Num(0, 40, lo_open=True, unit="m"),
+              "face_angle": _Num(0, 180, lo_open=True, hi_open=True, unit="deg"),
+              "polyline_csv": _Path(), "polyline": _Pairs("x, y")},
+    "media": {"diameter": _Num(0, 20, lo_open=True, unit="m"), "sizes": _Pairs("diameter, number_fraction"),
+              "density": _Num(0, 1e5, lo_open=True, unit="kg/m^3"),
+              "filling_percent": _Num(0, 60, lo_open=True, unit="%", optional=True),
+              "count": _Num(1, 10_000_000, integer=True, optional=True)},
+    "materials.ball_ball": _PAIR,
+    "materials.ball_liner": _PAIR,
+    "domain": {"dimension": _Choice("2d", "slab", "3d"),
+               "slab_thickness": _Num(0, 100, lo_open=True, unit="m", optional=True)},
+    "time": {"settle": _Num(0, 100, unit="s"), "revolutions": _Num(0, 1e4, lo_open=True),
+             "dt": _Num(0, 1, lo_open=True, unit="s", optional=True),
+             "steps_per_contact": _Num(10, 1e4), "steady_start_rev": _Num(0, 1e4),
+             "steady_end_rev": _Num(0, 1e4, lo_open=True, optional=True),
+             "sample_interval": _Num(0, 1e3, lo_open=True, unit="s"),
+             "frame_interval": _Num(0, 1e3, lo_open=True, unit="s")},
+    "run": {"device": _Device(), "precision": _Choice("float32", "float64"),
+            "seed": _Num(0, 2**63 - 1, integer=True), "threads": _Num(0, 2, integer=True)},
+}
+_SECTIONS = ("mill", "liner", "media", "materials", "domain", "time", "run")
+_TYPES = {"mill": Mill, "liner": Liner, "media": Media, "materials": Materials,
+          "domain": Domain, "time": Time, "run": Run}
+_DIMS = ("height", "top_width", "bottom_width", "face_angle")
+
+
+def _get(obj, dotted):
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _coerce_table(sec, val, rules):
+    if not isinstance(val, Mapping):
+        raise SceneError(f"{sec} = {val!r}: must be a table of settings")
+    out = {}
+    for k, v in val.items():
+        if k not in rules:
+            raise SceneError(f"{sec}.{k}: unknown key; allowed keys: {', '.join(rules)}")
+        out[k] = rules[k].coerce(v)
+    return out
+
+
+# ----------------------------------------------------------------------------- the scene
+@dataclass
+class Scene:
+    """A whole mill run; see the section dataclasses for fields, units and ranges."""
+
+    mill: Mill = field(default_factory=Mill)
+    liner: Liner = field(default_factory=Liner)
+    media: Media = field(default_factory=Media)
+    materials: Materials = field(default_factory=Materials)
+    domain: Domain = field(default_factory=Domain)
+    time: Time = field(default_factory=Time)
+    run: Run = field(default_factory=Run)
+
+    # ---- derived quantities
+    def ball_diameters(self) -> tuple[list[float], list[float]]:
+        """(diameters [m], number fractions); mono-size: ([d], [1.0])."""
+        if self.media.sizes is not None:
+            rows = [list(r) for r in self.media.sizes]
+            return [float(r[0]) for r in rows], [float(r[1]) for r in rows]
+        return [float(self.media.diameter)], [1.0]
+
+    def max_diameter(self) -> float:
+        return max(self.ball_diameters()[0])
+
+    def min_diameter(self) -> float:
+        return min(self.ball_diameters()[0])
+
+    def critical_speed_rpm(self) -> float:
+        """N_c = 42.3 / sqrt(D - d) rpm with D = 2 radius and d the largest ball."""
+        return physics.critical_speed_rpm(2.0 * self.mill.radius, self.max_diameter())
+
+    def speed_rpm(self) -> float:
+        if self.mill.speed_rpm is not None:
+            return float(self.mill.speed_rpm)
+        return self.mill.speed_percent_critical / 100.0 * self.critical_speed_rpm()
+
+    def percent_critical(self) -> float:
+        return 100.0 * self.speed_rpm() / self.critical_speed_rpm()
+
+    def omega(self) -> float:
+        """Signed angular velocity of the mill about +z [rad/s]; "cw" is negative."""
+        w = physics.rpm_to_rad_s(self.speed_rpm())
+        return -w if self.mill.direction == "cw" else w
+
+    def revolution_period(self) -> float:
+        return 60.0 / self.speed_rpm()
+
+    def slab_thickness(self) -> float:
+        t = self.domain.slab_thickness
+        return 3.0 * self.max_diameter() if t is None else float(t)
+
+    def steady_window(self) -> tuple[float, float]:
+        """(start, end) of the steady state, in revolutions."""
+        end = self.time.steady_end_rev
+        return float(self.time.steady_start_rev), float(self.time.revolutions if end is None else end)
+
+    def contact_time(self) -> float:
+        """Smallest head-on contact duration t_c over the pairs [s], for the smallest ball:
+        ball-ball with m* = m/2, ball-liner with m* = m, each with its own k_n and e."""
+        m = physics.sphere_mass(self.min_diameter(), self.media.density)
+        bb, bl = self.materials.ball_ball, self.materials.ball_liner
+        return min(physics.contact_time(bb.kn, m / 2.0, bb.restitution),
+                   physics.contact_time(bl.kn, m, bl.restitution))
+
+    def time_step(self) -> float:
+        if self.time.dt is not None:
+            return float(self.time.dt)
+        return self.contact_time() / self.time.steps_per_contact
+
+    def geometry(self):
+        """The liner geometry (warpmill.geometry.LinerGeometry)."""
+        from .geometry import build_liner
+        return build_liner(self)
+
+    # ---- validation
+    def validate(self) -> "Scene":
+        """Raise SceneError for the first bad field; return self. Reads a polyline CSV, writes nothing."""
+        for sec in _SECTIONS:
+            if not isinstance(getattr(self, sec), _TYPES[sec]):
+                raise SceneError(f"{sec} = {getattr(self, sec)!r}: must be a {_TYPES[sec].__name__}")
+        for pair in ("ball_ball", "ball_liner"):
+            if not isinstance(getattr(self.materials, pair), PairMaterial):
+                raise SceneError(f"materials.{pair}: must be a PairMaterial")
+        for sec, rules in _SCHEMA.items():
+            obj = _get(self, sec)
+            for key, rule in rules.items():
+                rule.check(f"{sec}.{key}", getattr(obj, key))
+        m, ln, me, tm = self.mill, self.liner, self.media, self.time
+        if m.speed_percent_critical is None and m.speed_rpm is None:
+            raise SceneError("mill.speed_percent_critical = None: set mill.speed_percent_critical or mill.speed_rpm")
+        if not me.diameter < m.radius:
+            raise SceneError(f"media.diameter = {me.diameter!r}: must be in (0, {_g(m.radius)}) m (below the mill radius)")
+        if me.sizes is not None:
+            for i, (d, f) in enumerate(me.sizes):
+                if not 0 < d < m.radius:
+                    raise SceneError(f"media.sizes[{i}] diameter = {d!r}: must be in (0, {_g(m.radius)}) m")
+                if not f > 0:
+                    raise SceneError(f"media.sizes[{i}] fraction = {f!r}: must be > 0")
+            total = sum(float(r[1]) for r in me.sizes)
+            if abs(total - 1.0) > 1e-6:
+                raise SceneError(f"media.sizes fractions sum to {total!r}: must sum to 1 (within 1e-6)")
+        if me.filling_percent is None and me.count is None:
+            raise SceneError("media.filling_percent = None: set media.filling_percent or media.count")
+        if ln.kind == "lifters":
+            h = ln.dimensions()[0]
+            if h > 0.5 * m.radius:
+                raise SceneError(f"liner.height = {h!r}: must be in (0, {_g(0.5 * m.radius)}] m (half the mill radius)")
+        if ln.kind == "polyline" and (ln.polyline is None) == (ln.polyline_csv is None):
+            raise SceneError(f"liner.polyline = {ln.polyline!r}: for liner.kind = 'polyline' set exactly one "
+                             "of liner.polyline and liner.polyline_csv")
+        if ln.kind != "plain":
+            self.geometry()  # lifter polygon / polyline checks (overlap, simple, contains the axis)
+        if self.domain.dimension == "slab":
+            th, dmax = self.slab_thickness(), self.max_diameter()
+            if not 2.5 * dmax <= th <= m.length:
+                raise SceneError(f"domain.slab_thickness = {th!r}: must be in [{_g(2.5 * dmax)}, {_g(m.length)}] m: "
+                                 "at least 2.5 x the largest ball diameter (the periodic minimum image needs it) "
+                                 "and at most mill.length")
+        start, end = self.steady_window()
+        if not 0 <= start < end <= tm.revolutions:
+            raise SceneError(f"time.steady_start_rev = {start!r}, time.steady_end_rev = {end!r}: "
+                             f"need 0 <= start < end <= time.revolutions = {tm.revolutions!r}")
+        if tm.dt is not None:
+            tc = self.contact_time()
+            if tm.dt > tc / 10.0:
+                raise SceneError(f"time.dt = {tm.dt!r}: too large; the shortest contact lasts t_c = {tc:.4g} s, "
+                                 f"the largest allowed step is t_c/10 = {tc / 10.0:.4g} s (leave time.dt unset for "
+                                 f"t_c/steps_per_contact)")
+        return self
+
+    # ---- dict / TOML
+    def to_dict(self) -> dict:
+        """Nested plain dict (None values omitted; the unused speed field is left out)."""
+        out = {}
+        for sec in _SECTIONS:
+            if sec == "materials":
+                out[sec] = {p: asdict(getattr(self.materials, p)) for p in ("ball_ball", "ball_liner")}
+                continue
+            d = asdict(getattr(self, sec))
+            if sec == "mill" and d["speed_rpm"] is not None:
+                d["speed_percent_critical"] = None
+            if sec == "liner":
+                d.update(zip(_DIMS, self.liner.dimensions()))
+                if d["polyline"] is not None:
+                    d["polyline"] = [[float(x) for x in r] for r in d["polyline"]]
+                if d["polyline_csv"] is not None:
+                    d["polyline_csv"] = str(d["polyline_csv"])
+            if sec == "media" and d["sizes"] is not None:
+                d["sizes"] = [[float(x) for x in r] for r in d["sizes"]]
+            out[sec] = {k: v for k, v in d.items() if v is not None}
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> "Scene":
+        """Build and validate a scene from a nested dict (missing keys take defaults)."""
+        if not isinstance(d, Mapping):
+            raise SceneError(f"scene = {d!r}: must be a table of sections")
+        parts = {}
+        for sec, val in d.items():
+            if sec not in _SECTIONS:
+                raise SceneError(f"{sec}: unknown section; allowed sections: {', '.join(_SECTIONS)}")
+            if sec == "materials":
+                if not isinstance(val, Mapping):
+                    raise SceneError(f"materials = {val!r}: must be a table with ball_ball, ball_liner")
+                mats = {}
+                for pair, pv in val.items():
+                    if pair not in ("ball_ball", "ball_liner"):
+                        raise SceneError(f"materials.{pair}: unknown section; allowed: ball_ball, ball_liner")
+                    base = asdict(getattr(Materials(), pair))
+                    base.update(_coerce_table(f"materials.{pair}", pv, _PAIR))
+                    mats[pair] = PairMaterial(**base)
+                parts[sec] = Materials(**mats)
+                continue
+            kw = _coerce_table(sec, val, _SCHEMA[sec])
+            if sec == "mill" and kw.get("speed_rpm") is not None:
+                if kw.get("speed_percent_critical") is not None:
+                    raise SceneError(f"mill.speed_rpm = {kw['speed_rpm']!r}: set only one of mill.speed_rpm "
+                                     "and mill.speed_percent_critical")
+                kw["speed_percent_critical"] = None
+            parts[sec] = _TYPES[sec](**kw)
+        return cls(**parts).validate()
+
+    @classmethod
+    def from_toml(cls, path) -> "Scene":
+        """Load and validate a scene file; a relative liner.polyline_csv is relative to the file."""
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise SceneError(f"{p}: scene file not found") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise SceneError(f"{p}: cannot read the scene file: {e}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise SceneError(f"{p}: invalid TOML: {e}") from None
+        liner = data.get("liner")
+        if isinstance(liner, dict) and isinstance(liner.get("polyline_csv"), str):
+            csv = Path(liner["polyline_csv"])
+            if not csv.is_absolute():
+                liner["polyline_csv"] = str(p.parent / csv)
+        try:
+            return cls.from_dict(data)
+        except SceneError as e:
+            raise SceneError(f"{p}: {e}") from None
+
+    def to_toml(self) -> str:
+        lines = ["# warpmill scene (SI units: m, s, kg, N; speeds in rpm or % of critical)"]
+        _emit_table(self.to_dict(), "", lines)
+        return "\n".join(lines).rstrip() + "\n"
+
+    def with_overrides(self, overrides) -> "Scene":
+        """New validated scene with "section.key=value" settings applied (value parsed as TOML,
+        else taken as a string; "none" unsets an optional field)."""
+        d = self.to_dict()
+        touched = set()
+        for item in overrides:
+            path, eq, raw = str(item).partition("=")
+            path, raw = path.strip(), raw.strip()
+            parts = path.split(".")
+            sec, key = ".".join(parts[:-1]), parts[-1]
+            if not eq or sec not in _SCHEMA or key not in _SCHEMA[sec]:
+                allowed = ", ".join(f"{s}.{k}" for s in _SCHEMA for k in _SCHEMA[s])
+                raise SceneError(f"{path or item!r}: unknown setting (use section.key=value); allowed: {allowed}")
+            value = _parse_value(raw, _SCHEMA[sec][key])
+            table = d
+            for part in parts[:-1]:
+                table = table.setdefault(part, {})
+            table[key] = value
+            touched.add(path)
+            other = {"speed_rpm": "speed_percent_critical", "speed_percent_critical": "speed_rpm"}.get(key)
+            if sec == "mill" and other and value is not None and f"mill.{other}" not in touched:
+                table.pop(other, None)
+        liner = d.get("liner", {})
+        if liner.get("profile") in PROFILES:
+            bad = [k for k in _DIMS if f"liner.{k}" in touched]
+            if bad:
+                raise SceneError(f"liner.{bad[0]} = {liner[bad[0]]!r}: liner.profile = {liner['profile']!r} fixes the "
+                                 "lifter dimensions; add liner.profile=custom to set them")
+            if "liner.profile" in touched:
+                for k in _DIMS:
+                    liner.pop(k, None)
+        return Scene.from_dict(d)
+
+
+def _parse_value(raw, rule):
+    if raw.lower() in ("none", "null"):
+        return None
+    try:
+        v = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw
+    if rule.kind == "str" and not isinstance(v, str):
+        return raw
+    return v
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, numbers.Integral):
+        return str(int(v))
+    if isinstance(v, numbers.Real):
+        v = float(v)
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, (str, os.PathLike)):
+        return json.dumps(str(v), ensure_ascii=False).replace("\x7f", "\\u007f")
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def _emit_table(d, prefix, lines):
+    scalars = [(k, v) for k, v in d.items() if not isinstance(v, Mapping)]
+    tables = [(k, v) for k, v in d.items() if isinstance(v, Mapping)]
+    if prefix and (scalars or not tables):
+        lines.append(f"\n[{prefix}]")
+    lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars)
+    for k, v in tables:
+        _emit_table(v, f"{prefix}.{k}" if prefix else k, lines)
+
+
+def default_scene() -> Scene:
+    """The reference mill: D = 0.4 m, 12 lifters of 45 deg, 30 mm balls, J = 30 %, 75 % critical,
+    Table-1 materials, 2d."""
+    return Scene()
+
+
+__all__ = ["SceneError", "Mill", "PairMaterial", "Materials", "Liner", "Media", "Domain", "Time",
+           "Run", "Scene", "PROFILES", "default_scene"]
