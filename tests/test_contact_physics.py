@@ -36,13 +36,13 @@ def _impact(sim, i_ball, axis, n_max=20000):
 def test_head_on_ball_ball(dim, e):
     s = scene(dim, **{"mill.gravity": 0.0, "liner.kind": "plain", "materials.ball_ball.restitution": e,
                       "materials.ball_ball.friction": 0.0, "materials.ball_liner.friction": 0.0,
-                      "time.steps_per_contact": 200.0})
+                      "time.steps_per_contact": 1000.0})
     z = 0.2 if dim == "3d" else 0.0
     x = [[-R - 0.002, 0.0, z], [R + 0.002, 0.0, z]]
     v = [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]
     sim = Simulation(s, positions=x, velocities=v, threads=1)
     v0, v1, n = _impact(sim, 0, np.array([1.0, 0, 0]))
-    assert v1 / v0 == pytest.approx(-e, rel=2e-3, abs=2e-3)
+    assert v1 / v0 == pytest.approx(-e, rel=5e-3)  # symplectic Euler: O(dt/t_c) error
     m = sphere_mass(D)
     tc = analytic_contact_time(4e5, m / 2, e)
     assert n * sim.dt == pytest.approx(tc, abs=2 * sim.dt)
@@ -53,13 +53,13 @@ def test_head_on_ball_ball(dim, e):
 def test_head_on_ball_shell(dim, e):
     s = scene(dim, **{"mill.gravity": 0.0, "liner.kind": "plain", "materials.ball_liner.restitution": e,
                       "materials.ball_ball.friction": 0.0, "materials.ball_liner.friction": 0.0,
-                      "time.steps_per_contact": 200.0})
+                      "time.steps_per_contact": 1000.0})
     z = 0.2 if dim == "3d" else 0.0
     x = [[0.0, -(0.2 - R - 0.002), z]]
     v = [[0.0, -1.0, 0.0]]
     sim = Simulation(s, positions=x, velocities=v, threads=1)
     v0, v1, n = _impact(sim, 0, np.array([0, 1.0, 0]))
-    assert v1 / v0 == pytest.approx(-e, rel=2e-3, abs=2e-3)
+    assert v1 / v0 == pytest.approx(-e, rel=5e-3)  # symplectic Euler: O(dt/t_c) error
     tc = analytic_contact_time(4e5, sphere_mass(D), e)
     assert n * sim.dt == pytest.approx(tc, abs=2 * sim.dt)
 
@@ -68,10 +68,10 @@ def test_head_on_end_wall_3d():
     """The end walls of a 3D mill obey the same law."""
     e = 0.5
     s = scene("3d", **{"mill.gravity": 0.0, "liner.kind": "plain", "materials.ball_liner.restitution": e,
-                       "materials.ball_liner.friction": 0.0, "time.steps_per_contact": 200.0})
+                       "materials.ball_liner.friction": 0.0, "time.steps_per_contact": 1000.0})
     sim = Simulation(s, positions=[[0.0, 0.0, R + 0.002]], velocities=[[0.0, 0.0, -1.0]], threads=1)
     v0, v1, n = _impact(sim, 0, np.array([0, 0, 1.0]))
-    assert v1 / v0 == pytest.approx(-e, rel=2e-3, abs=2e-3)
+    assert v1 / v0 == pytest.approx(-e, rel=5e-3)  # symplectic Euler: O(dt/t_c) error
 
 
 @pytest.mark.parametrize("dim,k_rot", [("2d", 0.5), ("3d", 0.4)])

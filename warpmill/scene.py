@@ -41,7 +41,7 @@ class Mill:
 
     radius (0.01, 20] m; length (0, 100] m; direction "cw" | "ccw" (seen from +z);
     speed_percent_critical (0, 400] % of N_c, or speed_rpm (0, 1e4] rpm; the percent value is
-    used only when speed_rpm is None (a scene file or override that sets one clears the other);
+    used only when speed_rpm is None (setting speed_rpm clears it; a scene file must not set both);
     gravity [0, 100] m/s^2, along -y.
     """
 
@@ -51,6 +51,10 @@ class Mill:
     speed_percent_critical: float | None = 75.0
     speed_rpm: float | None = None
     gravity: float = 9.81
+
+    def __post_init__(self):
+        if self.speed_rpm is not None:  # rpm wins; the percent (default) is then unused
+            self.speed_percent_critical = None
 
 
 @dataclass
@@ -160,124 +164,96 @@ def _g(x):
     return f"{x:g}"
 
 
-class _Num:
-    def __init__(self, lo, hi, lo_open=False, hi_open=False, unit="", integer=False,
-                 optional=False, inf_ok=False):
-        self.lo, self.hi, self.lo_open, self.hi_open = lo, hi, lo_open, hi_open
-        self.unit, self.integer, self.optional, self.inf_ok = unit, integer, optional, inf_ok
-        self.kind = "int" if integer else "float"
+def _is_num(v, integer=False):
+    return isinstance(v, numbers.Integral if integer else numbers.Real) and not isinstance(v, bool)
+
+
+class _Rule:
+    """How one field is checked: kind "float" | "int" (range lo..hi, bounds "[]", "(]", ...),
+    "str" (one of options), "device", "path" (file path or None) or "pairs" (list of 2-lists)."""
+
+    def __init__(self, kind, lo=0, hi=0, bounds="[]", unit="", optional=False, inf_ok=False, options=()):
+        self.kind, self.lo, self.hi, self.bounds, self.unit = kind, lo, hi, bounds, unit
+        self.optional, self.inf_ok, self.options = optional, inf_ok, options
 
     def range(self):
-        s = f"{'(' if self.lo_open else '['}{_g(self.lo)}, {_g(self.hi)}{')' if self.hi_open else ']'}"
+        s = f"{self.bounds[0]}{_g(self.lo)}, {_g(self.hi)}{self.bounds[1]}"
         return s + (" or inf" if self.inf_ok else "") + (f" {self.unit}" if self.unit else "")
 
-    def coerce(self, v):
-        if isinstance(v, bool):
-            return v
-        if self.integer and isinstance(v, float) and v.is_integer():
+    def coerce(self, v):  # TOML / dict values to the field's Python type
+        if self.kind == "int" and isinstance(v, float) and v.is_integer():
             return int(v)
-        if not self.integer and isinstance(v, int):
+        if self.kind == "float" and _is_num(v, integer=True):
             return float(v)
+        if self.kind == "str" and _is_num(v, integer=True) and str(v) in self.options:
+            return str(v)  # profile = 45
         return v
 
     def check(self, path, v):
-        if v is None:
-            if self.optional:
+        k = self.kind
+        if v is None and (self.optional or k in ("path", "pairs")):
+            return
+        bad = f"{path} = {v!r}: must be "
+        if k in ("float", "int"):
+            if not _is_num(v, integer=k == "int"):
+                raise SceneError(bad + f"{'an integer' if k == 'int' else 'a number'} in {self.range()}")
+            if self.inf_ok and v == math.inf:
                 return
-            raise SceneError(f"{path} = None: must be set, in {self.range()}")
-        typ = numbers.Integral if self.integer else numbers.Real
-        if isinstance(v, bool) or not isinstance(v, typ):
-            want = "an integer" if self.integer else "a number"
-            raise SceneError(f"{path} = {v!r}: must be {want} in {self.range()}")
-        if self.inf_ok and v == math.inf:
-            return
-        lo_ok = v > self.lo if self.lo_open else v >= self.lo
-        hi_ok = v < self.hi if self.hi_open else v <= self.hi
-        if not (lo_ok and hi_ok):
-            raise SceneError(f"{path} = {v!r}: must be in {self.range()}")
+            lo_ok = v > self.lo if self.bounds[0] == "(" else v >= self.lo
+            hi_ok = v < self.hi if self.bounds[1] == ")" else v <= self.hi
+            if not (lo_ok and hi_ok):
+                raise SceneError(bad + f"in {self.range()}")
+        elif k == "str" and (not isinstance(v, str) or v not in self.options):
+            raise SceneError(bad + f"one of {', '.join(map(repr, self.options))}")
+        elif k == "device" and (not isinstance(v, str) or not re.fullmatch(r"cpu|cuda(:\d+)?", v)):
+            raise SceneError(bad + "'cpu', 'cuda' or 'cuda:N'")
+        elif k == "path" and (not isinstance(v, (str, os.PathLike)) or not str(v)):
+            raise SceneError(bad + "a file path (string) or unset")
+        elif k == "pairs":
+            try:
+                rows = [list(r) for r in v]
+                ok = rows and all(len(r) == 2 and all(_is_num(x) and math.isfinite(x) for x in r) for r in rows)
+            except TypeError:
+                ok = False
+            if not ok:
+                raise SceneError(bad + f"a non-empty list of [{self.unit}] pairs of numbers")
 
 
-class _Choice:
-    kind = "str"
-
-    def __init__(self, *options):
-        self.options = options
-
-    def coerce(self, v):
-        return str(v) if isinstance(v, int) and not isinstance(v, bool) and str(v) in self.options else v
-
-    def check(self, path, v):
-        if not isinstance(v, str) or v not in self.options:
-            raise SceneError(f"{path} = {v!r}: must be one of {', '.join(map(repr, self.options))}")
+def _num(lo, hi, bounds="[]", unit="", **kw):
+    return _Rule("float", lo, hi, bounds, unit, **kw)
 
 
-class _Device(_Choice):
-    def check(self, path, v):
-        if not isinstance(v, str) or not re.fullmatch(r"cpu|cuda(:\d+)?", v):
-            raise SceneError(f"{path} = {v!r}: must be 'cpu', 'cuda' or 'cuda:N'")
+def _int(lo, hi, **kw):
+    return _Rule("int", lo, hi, **kw)
 
 
-class _Path(_Choice):
-    def coerce(self, v):
-        return v
-
-    def check(self, path, v):
-        if v is not None and (not isinstance(v, (str, os.PathLike)) or not str(v)):
-            raise SceneError(f"{path} = {v!r}: must be a file path (string) or unset")
+def _choice(*options):
+    return _Rule("str", options=options)
 
 
-class _Pairs:
-    kind = "pairs"
-
-    def __init__(self, what):
-        self.what = what
-
-    def coerce(self, v):
-        return v
-
-    def check(self, path, v):
-        if v is None:
-            return
-        try:
-            rows = [list(r) for r in v]
-            ok = len(rows) > 0 and all(len(r) == 2 for r in rows) and all(
-                isinstance(x, numbers.Real) and not isinstance(x, bool) and math.isfinite(x)
-                for r in rows for x in r)
-        except TypeError:
-            ok = False
-        if not ok:
-            raise SceneError(f"{path} = {v!r}: must be a non-empty list of [{self.what}] pairs of numbers")
-
-
-_PAIR = {"kn": _Num(1, 1e12, unit="N/m"), "ks": _Num(0, 1e12, unit="N/m"),
-         "restitution": _Num(0, 1, lo_open=True), "friction": _Num(0, 1e6, inf_ok=True)}
+_PAIR = {"kn": _num(1, 1e12, unit="N/m"), "ks": _num(0, 1e12, unit="N/m"),
+         "restitution": _num(0, 1, "(]"), "friction": _num(0, 1e6, inf_ok=True)}
 _SCHEMA = {
-    "mill": {"radius": _Num(0.01, 20, lo_open=True, unit="m"), "length": _Num(0, 100, lo_open=True, unit="m"),
-             "direction": _Choice("cw", "ccw"),
-             "speed_percent_critical": _Num(0, 400, lo_open=True, unit="% of critical", optional=True),
-             "speed_rpm": _Num(0, 1e4, lo_open=True, unit="rpm", optional=True),
-             "gravity": _Num(0, 100, unit="m/s^2")},
-    "liner": {"kind": _Choice("lifters", "plain", "polyline"), "profile": _Choice("45", "75", "90", "custom"),
-              "count": _Num(1, 200, integer=True), "height": _Num(0, 20, lo_open=True, unit="m"),
-              "top_width": _Num(0, 40, unit="m"), "bottom_width": _Num(0, 40, lo_open=True, unit="m"),
-              "face_angle": _Num(0, 180, lo_open=True, hi_open=True, unit="deg"),
-              "polyline_csv": _Path(), "polyline": _Pairs("x, y")},
-    "media": {"diameter": _Num(0, 20, lo_open=True, unit="m"), "sizes": _Pairs("diameter, number_fraction"),
-              "density": _Num(0, 1e5, lo_open=True, unit="kg/m^3"),
-              "filling_percent": _Num(0, 60, lo_open=True, unit="%", optional=True),
-              "count": _Num(1, 10_000_000, integer=True, optional=True)},
+    "mill": {"radius": _num(0.01, 20, "(]", "m"), "length": _num(0, 100, "(]", "m"),
+             "direction": _choice("cw", "ccw"),
+             "speed_percent_critical": _num(0, 400, "(]", "% of critical", optional=True),
+             "speed_rpm": _num(0, 1e4, "(]", "rpm", optional=True), "gravity": _num(0, 100, unit="m/s^2")},
+    "liner": {"kind": _choice("lifters", "plain", "polyline"), "profile": _choice("45", "75", "90", "custom"),
+              "count": _int(1, 200), "height": _num(0, 20, "(]", "m"), "top_width": _num(0, 40, unit="m"),
+              "bottom_width": _num(0, 40, "(]", "m"), "face_angle": _num(0, 180, "()", "deg"),
+              "polyline_csv": _Rule("path"), "polyline": _Rule("pairs", unit="x, y")},
+    "media": {"diameter": _num(0, 20, "(]", "m"), "sizes": _Rule("pairs", unit="diameter, number_fraction"),
+              "density": _num(0, 1e5, "(]", "kg/m^3"), "filling_percent": _num(0, 60, "(]", "%", optional=True),
+              "count": _int(1, 10_000_000, optional=True)},
     "materials.ball_ball": _PAIR,
     "materials.ball_liner": _PAIR,
-    "domain": {"dimension": _Choice("2d", "slab", "3d"),
-               "slab_thickness": _Num(0, 100, lo_open=True, unit="m", optional=True)},
-    "time": {"settle": _Num(0, 100, unit="s"), "revolutions": _Num(0, 1e4, lo_open=True),
-             "dt": _Num(0, 1, lo_open=True, unit="s", optional=True),
-             "steps_per_contact": _Num(10, 1e4), "steady_start_rev": _Num(0, 1e4),
-             "steady_end_rev": _Num(0, 1e4, lo_open=True, optional=True),
-             "sample_interval": _Num(0, 1e3, lo_open=True, unit="s"),
-             "frame_interval": _Num(0, 1e3, lo_open=True, unit="s")},
-    "run": {"device": _Device(), "precision": _Choice("float32", "float64"),
-            "seed": _Num(0, 2**63 - 1, integer=True), "threads": _Num(0, 2, integer=True)},
+    "domain": {"dimension": _choice("2d", "slab", "3d"), "slab_thickness": _num(0, 100, "(]", "m", optional=True)},
+    "time": {"settle": _num(0, 100, unit="s"), "revolutions": _num(0, 1e4, "(]"),
+             "dt": _num(0, 1, "(]", "s", optional=True), "steps_per_contact": _num(10, 1e4),
+             "steady_start_rev": _num(0, 1e4), "steady_end_rev": _num(0, 1e4, "(]", optional=True),
+             "sample_interval": _num(0, 1e3, "(]", "s"), "frame_interval": _num(0, 1e3, "(]", "s")},
+    "run": {"device": _Rule("device"), "precision": _choice("float32", "float64"),
+            "seed": _int(0, 2**63 - 1), "threads": _int(0, 2)},
 }
 _SECTIONS = ("mill", "liner", "media", "materials", "domain", "time", "run")
 _TYPES = {"mill": Mill, "liner": Liner, "media": Media, "materials": Materials,
@@ -481,6 +457,8 @@ class Scene:
                     raise SceneError(f"mill.speed_rpm = {kw['speed_rpm']!r}: set only one of mill.speed_rpm "
                                      "and mill.speed_percent_critical")
                 kw["speed_percent_critical"] = None
+            if sec == "media" and kw.get("count") is not None:
+                kw.setdefault("filling_percent", None)  # count overrides the filling default
             parts[sec] = _TYPES[sec](**kw)
         return cls(**parts).validate()
 
@@ -552,7 +530,7 @@ def _parse_value(raw, rule):
         v = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         return raw
-    if rule.kind == "str" and not isinstance(v, str):
+    if rule.kind in ("str", "device", "path") and not isinstance(v, str):
         return raw
     return v
 
