@@ -288,7 +288,10 @@ NUMERIC = [f"{s}.{k}" for s, keys in {
 
 @pytest.mark.parametrize("dotted,value", BAD + [(n, "abc") for n in NUMERIC], ids=str)
 def test_bad_field_names_itself(dotted, value):
-    s = _set(default_scene(), dotted, value)
+    base = default_scene()
+    if dotted in ("liner.height", "liner.top_width", "liner.bottom_width", "liner.face_angle"):
+        base = _set(base, "liner.profile", "custom")  # a named profile refills them from its table
+    s = _set(base, dotted, value)
     with pytest.raises(SceneError) as e:
         s.validate()
     assert dotted in str(e.value)

@@ -181,16 +181,16 @@ def load_polyline_csv(path) -> np.ndarray:
         if not s or s.startswith("#"):
             continue
         cols = [c.strip() for c in s.split(",")] if "," in s else s.split()
+        if len(cols) != 2:
+            raise SceneError(f"{name}: line {lineno} has {len(cols)} columns, expected 2 (x, y in metres)")
         try:
             xy = [float(c) for c in cols]
         except ValueError:
-            if first and len(cols) == 2:
+            if first:
                 first = False
                 continue  # header line
             raise SceneError(f"{name}: line {lineno} is not numeric: {s!r}") from None
         first = False
-        if len(cols) != 2:
-            raise SceneError(f"{name}: line {lineno} has {len(cols)} columns, expected 2 (x, y in metres)")
         if not all(math.isfinite(v) for v in xy):
             raise SceneError(f"{name}: line {lineno} has a non-finite value: {s!r}")
         rows.append(xy)
@@ -229,16 +229,17 @@ def polyline_outline(points, name="liner.polyline") -> np.ndarray:
         raise SceneError(f"{name}: must be a list of [x, y] points in metres") from None
     if P.ndim != 2 or P.shape[1] != 2 or not np.all(np.isfinite(P)):
         raise SceneError(f"{name}: must be a list of finite [x, y] points in metres, got shape {P.shape}")
-    keep = np.any(P != np.roll(P, 1, axis=0), axis=1)  # drops duplicate neighbours and the closing point
-    P = P[keep] if np.any(keep) else P[:1]
+    keep = np.ones(len(P), dtype=bool)
+    keep[1:] = np.any(P[1:] != P[:-1], axis=1)  # drop duplicate neighbours ...
+    P = P[keep]
+    while len(P) > 1 and np.all(P[-1] == P[0]):  # ... and the repeated closing point
+        P = P[:-1]
     if len(P) < 3:
         raise SceneError(f"{name}: a closed polyline needs at least 3 distinct points, found {len(P)}")
     scale = float(np.max(np.abs(P)))
     eps = 1e-12 * scale * scale
     E = np.roll(P, -1, axis=0) - P  # edge i: P[i] -> P[i+1]
     area = 0.5 * float(np.sum(_cross(P, np.roll(P, -1, axis=0))))
-    if abs(area) <= eps:
-        raise SceneError(f"{name}: the polyline encloses no area")
     n = len(P)
     fold = (np.abs(_cross(E, np.roll(E, -1, axis=0))) <= eps) & (np.einsum("ij,ij->i", E, np.roll(E, -1, axis=0)) < 0)
     if np.any(fold):
@@ -247,9 +248,12 @@ def polyline_outline(points, name="liner.polyline") -> np.ndarray:
     Q = np.roll(P, -1, axis=0)
     for i in range(n - 2):
         j = np.arange(i + 2, n if i > 0 else n - 1)
-        if len(j) and np.any(_intersects(P[i], Q[i], P[j], Q[j], eps)):
-            k = int(j[np.argmax(_intersects(P[i], Q[i], P[j], Q[j], eps))])
+        hit = _intersects(P[i], Q[i], P[j], Q[j], eps)
+        if np.any(hit):
+            k = int(j[np.argmax(hit)])
             raise SceneError(f"{name}: the polyline is not simple: edge {i} crosses edge {k}")
+    if abs(area) <= eps:
+        raise SceneError(f"{name}: the polyline encloses no area")
     y1, y2 = P[:, 1], Q[:, 1]
     cond = (y1 > 0) != (y2 > 0)
     with np.errstate(divide="ignore", invalid="ignore"):
