@@ -213,6 +213,8 @@ def test_overrides():
     assert c.liner.dimensions() == (0.015, 0.003, 0.033, 60.0)
     assert s.with_overrides(["time.dt=1e-5"]).with_overrides(["time.dt=none"]).time.dt is None
     assert s.with_overrides(["media.sizes=[[0.02, 0.5], [0.03, 0.5]]"]).max_diameter() == 0.03
+    assert s.with_overrides("materials.ball_liner.kn=1e6").materials.ball_liner.kn == 1e6
+    assert s.with_overrides(["liner.polyline_csv=none", "media.count=100.0"]).media.count == 100
 
 
 @pytest.mark.parametrize("item,name", [
@@ -340,6 +342,8 @@ def test_cross_field_checks():
         _set(s, "liner.kind", "polyline").validate()
     with pytest.raises(SceneError, match="liner.polyline_csv"):
         Scene(liner=Liner(kind="polyline", polyline_csv="/nonexistent/liner.csv")).validate()
+    with pytest.raises(SceneError, match="mill.length"):
+        _set(_set(s, "domain.dimension", "3d"), "mill.length", 0.02).validate()
     assert _set(s, "materials.ball_ball.friction", float("inf")).validate()
     assert _set(s, "liner.kind", "plain").validate()
 

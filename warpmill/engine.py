@@ -27,8 +27,9 @@ from .scene import Scene
 
 wp.config.quiet = True
 
-TWO_THREAD_MIN_BALLS = 600
-"""Below this many balls a second CPU thread costs more in hand-offs than it saves."""
+TWO_THREAD_MIN_BALLS = 6000
+"""Below this many balls a second CPU thread costs more than it saves: a hand-off
+between threads costs ~100-150 us per step on the 2-core machine (benchmarks/bench_engine.py)."""
 
 
 def _init_warp():
@@ -139,6 +140,9 @@ class Simulation:
         self.k_step = make_step_kernel(self.features)
         self.ball_world_np = m.ball_world
         self.mass_world = np.bincount(m.ball_world, weights=m.mass, minlength=m.n_worlds)
+        self._launches = {}
+        self._move_np = self.move_flag.numpy() if self.device.is_cpu else None
+        self._overflow_np = self.overflow.numpy() if self.device.is_cpu else None
         self.build_neighbors()
 
     # ------------------------------------------------------------------ launches
@@ -201,6 +205,7 @@ class Simulation:
                 nh.assign(np.pad(self.nbr_hist[b].numpy(), ((0, 0), (0, cap - old_cap), (0, 0))))
             self.nbr[b], self.nbr_hist[b] = nb, nh
         self.nbr_cap = cap
+        self._launches = {}
 
     def _grow_slots(self):
         k = self.n_slots * 2
@@ -211,39 +216,49 @@ class Simulation:
         self.wall_id = wp.array(ids, dtype=wp.int32, device=self.device)
         self.wall_hist = wp.array(hist, dtype=self.vec3, device=self.device)
         self.n_slots = k
+        self._launches = {}
+
+    def _step_launch(self, a: int, lst: int, off: int, cnt: int, slot: int):
+        """A recorded launch of the step kernel for buffers (a -> 1-a) and list lst;
+        recorded once, replayed with a new step index (cheap on the CPU)."""
+        key = (a, lst, off, cnt, slot)
+        cmd = self._launches.get(key)
+        if cmd is None:
+            m = self.model
+            ft = self.float_t
+            b = 1 - a
+            cmd = wp.launch(self.k_step, dim=cnt, device=self.device, record_cmd=True, inputs=[
+                off, slot, self.step_index, ft(self.dt), ft(0.5 * m.skin), self.gravity,
+                self.radius, self.mass, self.inv_mass, self.inv_inertia, self.ball_world,
+                self.world_omega, self.world_theta0, self.world_shell_r, self.world_inner_r,
+                self.world_length, self.mat, self.seg_a, self.seg_b, self.seg_start, self.pts,
+                self.pt_start,
+                self.x[a], self.v[a], self.w[a], self.nbr[lst], self.nbr_count[lst], self.x_build,
+                self.nbr_hist[lst], self.wall_id, self.wall_hist, self.acc_torque, self.acc_diss_n,
+                self.acc_diss_t,
+                self.x[b], self.v[b], self.w[b], self.force, self.torque, self.elastic,
+                self.move_flag, self.overflow])
+            self._launches[key] = cmd
+        cmd.set_param_at_index(2, self.step_index)
+        cmd.launch()
 
     def step(self, n_steps: int = 1):
         """Advance n_steps time steps."""
-        m = self.model
-        ft = self.float_t
-        dt = ft(self.dt)
-        half_skin = ft(0.5 * m.skin)
+        cpu = self.device.is_cpu
         for _ in range(n_steps):
-            a, b = self.cur, 1 - self.cur
-            lst = self.nlist
-            self.move_flag.zero_()
-
-            def launch(off, cnt, slot, a=a, b=b, lst=lst):
-                wp.launch(self.k_step, dim=cnt, device=self.device, inputs=[
-                    off, slot, self.step_index, dt, half_skin, self.gravity,
-                    self.radius, self.mass, self.inv_mass, self.inv_inertia, self.ball_world,
-                    self.world_omega, self.world_theta0, self.world_shell_r, self.world_inner_r,
-                    self.world_length, self.mat, self.seg_a, self.seg_b, self.seg_start, self.pts,
-                    self.pt_start,
-                    self.x[a], self.v[a], self.w[a], self.nbr[lst], self.nbr_count[lst], self.x_build,
-                    self.nbr_hist[lst], self.wall_id, self.wall_hist, self.acc_torque, self.acc_diss_n,
-                    self.acc_diss_t,
-                    self.x[b], self.v[b], self.w[b], self.force, self.torque, self.elastic,
-                    self.move_flag, self.overflow])
-
-            self._split(launch)
-            self.cur = b
+            a, lst = self.cur, self.nlist
+            if cpu:
+                self._move_np[:] = 0
+            else:
+                self.move_flag.zero_()
+            self._split(lambda off, cnt, slot: self._step_launch(a, lst, off, cnt, slot))
+            self.cur = 1 - a
             self.step_index += 1
             self.time += self.dt
-            flags = self.move_flag.numpy()
+            flags = self._move_np if cpu else self.move_flag.numpy()
             if flags.any():
                 self.build_neighbors()
-            if self.features.friction and self.overflow.numpy().any():
+            if self.features.friction and (self._overflow_np if cpu else self.overflow.numpy()).any():
                 self.overflow.zero_()
                 self._grow_slots()
 

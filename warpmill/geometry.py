@@ -21,11 +21,11 @@ smallest radius of a symmetric lifter is exactly R - h), the top width is exact.
 corners (u = +-b/2, v = 0) lie on the tangent line, i.e. just outside the curved shell: the base is
 buried in the shell.  Each face is cut where it meets the shell circle, so the exposed faces are
 exactly the flat-frame faces from the top corners down to the shell; the feet are those cut
-points (on the circle, slightly above the tangent line; sliding the corners along the faces
-rather than radially keeps the face angles exact).  Lifter k = 0..count-1 is that polygon
-rotated about the origin by 2 pi k / count (counter-clockwise).  Against the local shell
-tangent at a foot, a face is steeper by the foot's polar angle (about 4.6 deg for the 45 deg
-profile at R = 0.2 m).
+points (on the circle, a little inward of the tangent line: the chord between the feet of the
+45 deg profile is 31.7 mm; sliding the corners along the faces rather than radially keeps the
+face angles exact).  Lifter k = 0..count-1 is that polygon rotated about the origin by
+2 pi k / count (counter-clockwise).  Against the local shell tangent at a foot, a face is
+steeper by the foot's polar angle (about 4.6 deg for the 45 deg profile at R = 0.2 m).
 
 Contact features of a lifter: segments = leading face, top face (left out if t = 0), trailing face;
 points = the top corners (one if t = 0), which are convex toward the mill interior.  Every

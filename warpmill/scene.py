@@ -396,6 +396,8 @@ class Scene:
                 raise SceneError(f"domain.slab_thickness = {th!r}: must be in [{_g(2.5 * dmax)}, {_g(m.length)}] m: "
                                  "at least 2.5 x the largest ball diameter (the periodic minimum image needs it) "
                                  "and at most mill.length")
+        if self.domain.dimension == "3d" and not m.length > self.max_diameter():
+            raise SceneError(f"mill.length = {m.length!r}: must exceed the largest ball diameter for a 3d mill")
         start, end = self.steady_window()
         if not 0 <= start < end <= tm.revolutions:
             raise SceneError(f"time.steady_start_rev = {start!r}, time.steady_end_rev = {end!r}: "
@@ -492,9 +494,8 @@ class Scene:
     def with_overrides(self, overrides) -> "Scene":
         """New validated scene with "section.key=value" settings applied (value parsed as TOML,
         else taken as a string; "none" unsets an optional field)."""
-        d = self.to_dict()
-        touched = set()
-        for item in overrides:
+        d, touched = self.to_dict(), set()
+        for item in [overrides] if isinstance(overrides, str) else overrides:
             path, eq, raw = str(item).partition("=")
             path, raw = path.strip(), raw.strip()
             parts = path.split(".")
