@@ -42,7 +42,8 @@ class Simulation:
     Parameters: ``scenes`` (one Scene or a list: one world each), optional
     explicit ``positions``/``velocities``/``spins``/``diameters`` (one world),
     ``threads`` (CPU: 1 or 2; default from the scene, 0 = auto), ``neighbor``
-    ("grid" = hash grid, "brute" = O(N^2) oracle build).
+    ("grid" = hash grid, "brute" = O(N^2) oracle build), ``nbr_capacity`` (initial
+    Verlet-list row capacity; it grows on overflow).
     """
 
     def __init__(
@@ -55,6 +56,7 @@ class Simulation:
         threads: int | None = None,
         neighbor: str = "grid",
         device: str | None = None,
+        nbr_capacity: int | None = None,
     ):
         _init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -124,7 +126,7 @@ class Simulation:
         self.wall_id = wp.full((n, self.n_slots), -1, dtype=wp.int32, device=dev)
         self.wall_hist = wp.zeros((n, self.n_slots), dtype=v3, device=dev)
         self.x_build = wp.zeros(n, dtype=v3, device=dev)
-        self.nbr_cap = 8 if self.features.dim == 2 else 16
+        self.nbr_cap = nbr_capacity or (8 if self.features.dim == 2 else 16)
         self.nbr = [wp.zeros((n, self.nbr_cap), dtype=wp.int32, device=dev) for _ in range(2)]
         self.nbr_hist = [wp.zeros((n, self.nbr_cap), dtype=v3, device=dev) for _ in range(2)]
         self.nbr_count = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]

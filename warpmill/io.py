@@ -38,7 +38,7 @@ FORMAT_VERSION = 1
 
 UNITS: dict[str, str] = {
     # time and mill motion
-    "time": "s", "step": "1", "wall_time": "s", "dt": "s",
+    "time": "s", "step": "1", "wall_time": "s", "dt": "s", "revolution": "1",
     "liner_angle": "rad", "omega": "rad/s", "speed_fraction": "1",
     # power, by the three routes of SPEC §2
     "torque": "N m", "power_torque": "W", "power_balance": "W", "power_dissipation": "W",

@@ -124,7 +124,7 @@ def build_model(
             d = (np.full(len(x), s.max_diameter()) if diameters is None
                  else np.asarray(diameters, dtype=float).reshape(-1))
         else:
-            rng = np.random.default_rng(s.run.seed + 7919 * w)
+            rng = np.random.default_rng(s.run.seed)  # a world fills alike alone or in a batch
             x, d = place_balls(s, g.inner_radius, rng)
         r = 0.5 * d
         m = np.array([physics.sphere_mass(di, s.media.density) for di in d])
