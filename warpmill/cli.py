@@ -3,38 +3,134 @@
 ``run`` with no scene file runs the embedded reference mill (0.4 m, 12 lifters of
 45 deg, 30 mm balls, J = 30 %, 75 % of critical, Table-1 materials, 2D).
 
+Options of ``run``: ``--set section.key=value`` (repeatable; the value is TOML,
+a bare word is a string, ``none`` unsets an optional field), ``--out run.h5``
+(HDF5 run file; an existing file is refused unless ``--overwrite``),
+``--json`` (summary as JSON on stdout; everything else goes to stderr),
+``--device cpu|cuda|cuda:N`` (overrides run.device), ``--no-progress``.
+
 JSON summary keys (``--json``): n_balls, n_worlds, dimension, device, precision,
 threads, dt_s, steps, sim_time_s, wall_time_s, particle_steps_per_s,
 neighbor_rebuilds, speed_rpm, percent_critical, steady_revolutions [start, end],
 slice_thickness_m, mill_length_m, and for each route R in power_torque,
 power_balance, power_dissipation: R_W (whole mill length), R_W_stderr, R_W_per_m;
-plus out (the HDF5 path or null).
+plus out (the HDF5 path or null).  A value that is not finite (e.g. a standard
+error from fewer than two steady revolutions) is written as null; the HDF5
+/summary keeps it as NaN.
+
+Exit status: 0 done; 2 a user error (bad scene field or file, bad option, --out
+exists, no such device), with a one-line message on stderr and no file touched;
+130 interrupted (Ctrl-C / SIGINT): the --out file is closed with status
+"interrupted" and keeps the series and frames written so far.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
+import os
 import sys
 
 import numpy as np
 
 from .scene import Scene, SceneError, default_scene
 
+ROUTES = (("power_torque", "torque route"), ("power_balance", "balance route"),
+          ("power_dissipation", "dissipation route"))
+
+SUMMARY_KEYS = (
+    "n_balls", "n_worlds", "dimension", "device", "precision", "threads", "dt_s", "steps", "sim_time_s",
+    "wall_time_s", "particle_steps_per_s", "neighbor_rebuilds", "speed_rpm", "percent_critical",
+    "steady_revolutions", "slice_thickness_m", "mill_length_m",
+    *(f"{r}{suffix}" for r, _ in ROUTES for suffix in ("_W", "_W_stderr", "_W_per_m")),
+    "out",
+)
+"""The keys of the JSON summary, as documented above (tests check both agree)."""
+
+
+class UserError(Exception):
+    """A mistake of the user's (not a bug): reported in one line, exit status 2."""
+
+
+def _quiet_warp():
+    """Keep Warp's greeting and module-load lines off stdout (``quiet`` is ignored by newer Warp)."""
+    import warp as wp
+
+    if hasattr(wp, "LOG_WARNING") and hasattr(wp.config, "log_level"):
+        wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
+    wp.config.quiet = True
+
 
 def _load_scene(args) -> Scene:
+    if args.scene and os.path.isdir(args.scene):
+        raise UserError(f"{args.scene}: is a directory, not a scene file")
     scene = Scene.from_toml(args.scene) if args.scene else default_scene()
     if args.set:
         scene = scene.with_overrides(args.set)
-    if getattr(args, "device", None):
-        scene = scene.with_overrides([f'run.device="{args.device}"'])
+    if args.device:
+        scene = scene.with_overrides([f"run.device={json.dumps(args.device)}"])
     scene.validate()
     return scene
 
 
-def _print_summary(s: dict, out) -> None:
-    print("", file=sys.stderr)
-    print("warpmill run summary", file=sys.stderr)
+def _check_out(args) -> None:
+    out = args.out
+    if not out:
+        return
+    if os.path.isdir(out):
+        raise UserError(f"--out {out}: is a directory; give a file name, e.g. --out {os.path.join(out, 'run.h5')}")
+    parent = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(parent):
+        raise UserError(f"--out {out}: directory {parent} does not exist")
+    if os.path.exists(out) and not args.overwrite:
+        raise UserError(f"--out {out}: file exists; refusing to overwrite it (add --overwrite to replace it)")
+    if not os.access(parent, os.W_OK) or (os.path.exists(out) and not os.access(out, os.W_OK)):
+        raise UserError(f"--out {out}: not writable")
+
+
+def _check_device(scene: Scene) -> None:
+    import warp as wp
+
+    wp.init()
+    dev = scene.run.device
+    names = [str(d) for d in wp.get_devices()]
+    if dev == "cuda":
+        ok = any(n.startswith("cuda") for n in names)
+    else:
+        ok = dev in names
+    if not ok:
+        raise UserError(f"run.device = {dev!r}: no such device here (available: {', '.join(names)}); "
+                        "use --device cpu")
+
+
+def _finite_or_none(x):
+    if isinstance(x, dict):
+        return {k: _finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite_or_none(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def summary_json(summary: dict) -> str:
+    """The summary as strict JSON (numpy scalars as numbers, NaN/inf as null)."""
+    return json.dumps(_finite_or_none(summary), indent=2, allow_nan=False,
+                      default=lambda o: o.tolist() if isinstance(o, np.ndarray) else str(o))
+
+
+def _fmt(x, spec=".2f"):
+    return format(x, spec) if x is not None and math.isfinite(x) else "n/a"
+
+
+def _print_summary(s: dict, out, file=None) -> None:
+    file = file or sys.stderr
+    print("", file=file)
+    print("warpmill run summary", file=file)
     rows = [
         ("balls", f"{s['n_balls']} ({s['dimension']}, slice {s['slice_thickness_m'] * 1000:.1f} mm of a "
                   f"{s['mill_length_m']:.3g} m mill)"),
@@ -44,95 +140,148 @@ def _print_summary(s: dict, out) -> None:
         ("speed", f"{s['particle_steps_per_s']:.3g} particle-steps/s"),
         ("steady state", f"revolutions {s['steady_revolutions'][0]:g}-{s['steady_revolutions'][1]:g}"),
     ]
-    for key, label in (("power_torque", "power, torque route"), ("power_balance", "power, balance route"),
-                       ("power_dissipation", "power, dissipation route")):
-        rows.append((label, f"{s[key + '_W']:.2f} +/- {s[key + '_W_stderr']:.2f} W for the mill length "
-                            f"({s[key + '_W_per_m']:.2f} W/m)"))
+    no_err = False
+    for key, label in ROUTES:
+        err = s[key + "_W_stderr"]
+        no_err |= not (err is not None and math.isfinite(err))
+        rows.append((f"power, {label}", f"{_fmt(s[key + '_W'])} +/- {_fmt(err)} W for the mill length "
+                                        f"({_fmt(s[key + '_W_per_m'])} W/m)"))
     if out:
         rows.append(("results", out))
     w = max(len(k) for k, _ in rows)
     for k, v in rows:
-        print(f"  {k:<{w}}  {v}", file=sys.stderr)
+        print(f"  {k:<{w}}  {v}", file=file)
+    if no_err:
+        print("  (standard errors need at least two steady revolutions)", file=file)
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr(enabled: bool):
+    """Send everything written to stdout (also by native code) to stderr, so that stdout
+    carries only the JSON summary."""
+    if not enabled:
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _static_arrays(m) -> dict:
+    polys = [np.asarray(p, dtype=float) for g in m.liners for p in getattr(g, "polygons", [])]
+    return {
+        "radii": m.radius, "masses": m.mass, "inertia": m.inertia, "ball_world": m.ball_world,
+        "liner_vertices": np.concatenate(polys) if polys else np.zeros((0, 2)),
+        "liner_counts": np.array([len(p) for p in polys], dtype=np.int64),
+    }
+
+
+def _make_writer(args, scene, sim, series_names):
+    from .io import GLOBAL_SERIES, RunWriter
+
+    class _Writer(RunWriter):
+        # the runner gives every series one value per world; the shared ones are stored once
+        def append_series(self, row):
+            row = dict(row)
+            for k in GLOBAL_SERIES & row.keys():
+                v = np.asarray(row[k])
+                if v.ndim:
+                    row[k] = float(v.reshape(-1)[0])
+            super().append_series(row)
+
+    m = sim.model
+    try:
+        return _Writer(args.out, scene.to_toml(), scene.to_dict(), _static_arrays(m), m.n_worlds,
+                       series_names=series_names, overwrite=args.overwrite)
+    except FileExistsError:
+        raise UserError(f"--out {args.out}: file exists; refusing to overwrite it (add --overwrite to replace it)")
+    except OSError as e:
+        raise UserError(f"--out {args.out}: cannot create the HDF5 file: {e}") from None
 
 
 def cmd_run(args) -> int:
-    from .engine import Simulation
-    from .run import SERIES, run
-
     scene = _load_scene(args)
-    writer = None
-    if args.out:
-        import os
+    _check_out(args)
+    _quiet_warp()
+    with _stdout_to_stderr(args.json):
+        _check_device(scene)
+        from .engine import Simulation
+        from .run import SERIES, run
 
-        if os.path.exists(args.out) and not args.overwrite:
-            raise SceneError(f"--out {args.out}: file exists (use --overwrite to replace it)")
-    sim = Simulation(scene)
-    if args.out:
-        from .io import RunWriter
+        sim = Simulation(scene)
+        writer = _make_writer(args, scene, sim, SERIES) if args.out else None
+        bar = progress = None
+        if not args.no_progress:
+            from tqdm import tqdm
 
-        m = sim.model
-        static = {
-            "radii": m.radius, "masses": m.mass, "inertia": m.inertia, "ball_world": m.ball_world,
-            "liner_vertices": np.concatenate([p for g in m.liners for p in g.polygons])
-            if any(g.polygons for g in m.liners) else np.zeros((0, 2)),
-            "liner_counts": np.array([len(p) for g in m.liners for p in g.polygons]),
-        }
-        writer = RunWriter(args.out, scene.to_toml(), scene.to_dict(), static, m.n_worlds,
-                           series_names=SERIES, overwrite=args.overwrite)
-    bar = None
-    progress = None
-    if not args.no_progress:
-        from tqdm import tqdm
+            bar = tqdm(total=1, unit="step", unit_scale=True, desc="warpmill run", file=sys.stderr,
+                       dynamic_ncols=True)
 
-        bar = tqdm(total=1, unit="step", unit_scale=True, desc="warpmill run", file=sys.stderr)
+            def progress(done, total):
+                if bar.total != total:
+                    bar.total = total
+                    bar.refresh()
+                bar.update(done - bar.n)
 
-        def progress(done, total):
-            if bar.total != total:
-                bar.total = total
-            bar.n = done
-            bar.refresh()
-
-    try:
-        res = run(scene, writer=writer, progress=progress, sim=sim)
-    except BaseException:
+        try:
+            res = run(scene, writer=writer, progress=progress, sim=sim)
+        except BaseException:
+            if bar is not None:
+                bar.close()
+                bar = None
+            if writer is not None:
+                writer.close(status="interrupted")
+                print(f"warpmill: {args.out}: closed with status 'interrupted' "
+                      f"({writer.n_series} samples, {writer.n_frames} frames kept)", file=sys.stderr)
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+        summary = dict(res.summary, out=args.out)
         if writer is not None:
-            writer.close(status="interrupted")
-        raise
-    finally:
-        if bar is not None:
-            bar.close()
-    summary = dict(res.summary, out=args.out)
-    if writer is not None:
-        writer.write_summary(summary)
-        writer.close()
+            writer.write_summary(summary)
+            writer.close()
     if args.json:
-        json.dump(summary, sys.stdout, indent=2, default=float)
-        print()
-    _print_summary(summary, args.out)
+        sys.stdout.write(summary_json(summary) + "\n")
+        sys.stdout.flush()
+    _print_summary(_finite_or_none(summary), args.out)
     return 0
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="warpmill", description="DEM engine for tumbling ball mills")
-    sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="run one mill (default: the embedded reference mill)")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    r = sub.add_parser("run", help="run one mill (default: the embedded reference mill)",
+                       description="Run one mill and print a summary (the reference mill without a scene file).",
+                       epilog="exit status: 0 done, 2 user error (bad scene/option, --out exists), 130 interrupted")
     r.add_argument("scene", nargs="?", help="scene TOML file (default: the reference mill)")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scene field, e.g. --set mill.speed_percent_critical=80")
-    r.add_argument("--out", help="HDF5 results file")
+                   help="override a scene field, e.g. --set mill.speed_percent_critical=80 (repeatable)")
+    r.add_argument("--out", metavar="RUN.h5", help="HDF5 results file (refused if it exists, see --overwrite)")
     r.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     r.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
-    r.add_argument("--device", help="cpu or cuda:0 (overrides run.device)")
+    r.add_argument("--device", help="cpu, cuda or cuda:N (overrides run.device)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except SceneError as e:
+    except (SceneError, UserError) as e:
         print(f"warpmill: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("warpmill: interrupted; results written so far are kept", file=sys.stderr)
+        print("warpmill: interrupted", file=sys.stderr)
         return 130
 
 
