@@ -69,6 +69,7 @@ def make_contact_funcs(feat: Features):
         k_s: float_t,
         zeta: float_t,
         mu: float_t,
+        clip: float_t,
         dt: float_t,
         # Model:
         radius: wp.array(dtype=float_t),
@@ -101,7 +102,7 @@ def make_contact_funcs(feat: Features):
                 v_rel = vi + wp.cross(wi, arm_i) - (v_in[j] + wp.cross(w_in[j], arm_j))
                 mj = mass[j]
                 m_eff = mi * mj / (mi + mj)
-                out = contact_law(n, overlap, v_rel, nbr_hist[i, k], m_eff, k_n, k_s, zeta, mu, dt)
+                out = contact_law(n, overlap, v_rel, nbr_hist[i, k], m_eff, k_n, k_s, zeta, mu, clip, dt)
                 acc.force = acc.force + out.force
                 acc.torque = acc.torque + wp.cross(arm_i, out.force)
                 acc.diss_n = acc.diss_n + half * out.diss_n
@@ -135,6 +136,7 @@ def make_contact_funcs(feat: Features):
         k_s: float_t,
         zeta: float_t,
         mu: float_t,
+        clip: float_t,
         dt: float_t,
         wall_id: wp.array2d(dtype=int),
         wall_hist: wp.array2d(dtype=vec3),
@@ -165,7 +167,7 @@ def make_contact_funcs(feat: Features):
                 wall_id[i, slot] = elem
             else:
                 overflow[flag_slot] = 1  # contact still computed, without history
-        out = contact_law(n, overlap, v_rel, hist, mi, k_n, k_s, zeta, mu, dt)
+        out = contact_law(n, overlap, v_rel, hist, mi, k_n, k_s, zeta, mu, clip, dt)
         if wp.static(feat.friction):
             if slot >= 0:
                 wall_hist[i, slot] = out.hist
@@ -193,6 +195,7 @@ def make_contact_funcs(feat: Features):
         k_s: float_t,
         zeta: float_t,
         mu: float_t,
+        clip: float_t,
         dt: float_t,
         # Model:
         world_shell_r: wp.array(dtype=float_t),
@@ -222,7 +225,7 @@ def make_contact_funcs(feat: Features):
                 n = vec3(-xi[0] / rho, -xi[1] / rho, zero)
                 q = vec3(-n[0] * big_r, -n[1] * big_r, xi[2])
                 acc, touched = liner_contact(
-                    i, SHELL_ID, q, n, overlap, omega, xi, vi, wi, mi, k_n, k_s, zeta, mu, dt,
+                    i, SHELL_ID, q, n, overlap, omega, xi, vi, wi, mi, k_n, k_s, zeta, mu, clip, dt,
                     wall_id, wall_hist, overflow, flag_slot, acc, touched,
                 )
         if wp.static(feat.endwalls):
@@ -230,12 +233,12 @@ def make_contact_funcs(feat: Features):
             if xi[2] < ri:
                 acc, touched = liner_contact(
                     i, ENDWALL0_ID, vec3(xi[0], xi[1], zero), vec3(zero, zero, one), ri - xi[2], omega,
-                    xi, vi, wi, mi, k_n, k_s, zeta, mu, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
+                    xi, vi, wi, mi, k_n, k_s, zeta, mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
                 )
             if xi[2] > length - ri:
                 acc, touched = liner_contact(
                     i, ENDWALL1_ID, vec3(xi[0], xi[1], length), vec3(zero, zero, -one), ri - (length - xi[2]),
-                    omega, xi, vi, wi, mi, k_n, k_s, zeta, mu, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
+                    omega, xi, vi, wi, mi, k_n, k_s, zeta, mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
                 )
         if wp.static(feat.segments):
             if rho > world_inner_r[w] - ri:
@@ -265,7 +268,7 @@ def make_contact_funcs(feat: Features):
                             q = vec3(c * qx - s * qy, s * qx + c * qy, xi[2])
                             acc, touched = liner_contact(
                                 i, FIRST_ELEMENT_ID + k, q, n, overlap, omega, xi, vi, wi, mi, k_n, k_s, zeta,
-                                mu, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
+                                mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
                             )
                 p0 = pt_start[w]
                 p1 = pt_start[w + 1]
@@ -281,7 +284,7 @@ def make_contact_funcs(feat: Features):
                         q = vec3(c * p[0] - s * p[1], s * p[0] + c * p[1], xi[2])
                         acc, touched = liner_contact(
                             i, FIRST_ELEMENT_ID + n_seg_all + k, q, n, overlap, omega, xi, vi, wi, mi, k_n, k_s,
-                            zeta, mu, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
+                            zeta, mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
                         )
         if wp.static(feat.friction):
             # contacts that ended this step free their slot; their spring energy is lost
@@ -367,7 +370,7 @@ def make_all_pairs_kernel(feat: Features):
                     m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
                     out = f.contact_law(
                         n, overlap, v_rel, vec3(zero, zero, zero), m_eff,
-                        mat[row, 0], mat[row, 1], mat[row, 2], mat[row, 3], dt,
+                        mat[row, 0], mat[row, 1], mat[row, 2], mat[row, 3], mat[row, 4], dt,
                     )
                     force = force + out.force
                     torque = torque + wp.cross(arm_i, out.force)

@@ -12,7 +12,7 @@ tangential:  xi <- R(xi) + v_t dt              (incremental spring; R rotates th
              |F_t| <= mu F_n: when it slides, F_t is capped at mu F_n and the
              spring is reset to carry the capped force (xi = -F_t / k_s).
 
-Clipping (``clip_normal``): when on, F_n < 0 (attraction at the end of a damped
+Clipping (``clip_normal`` compiles it in; ``clip`` > 0 turns it on for the pair): F_n < 0 (attraction at the end of a damped
 contact) is set to 0; when off, restitution of a head-on impact is exactly e.
 
 Energy bookkeeping is exact per step so that the dissipation route to mill power
@@ -60,6 +60,7 @@ def make_law(float_t, friction: bool, clip_normal: bool):
         k_s: float_t,
         zeta: float_t,
         mu: float_t,
+        clip: float_t,
         dt: float_t,
     ) -> ContactOut:
         """n: unit normal from partner to ball; overlap > 0 [m]; v_rel: ball velocity
@@ -72,7 +73,8 @@ def make_law(float_t, friction: bool, clip_normal: bool):
         c_n = float_t(2.0) * zeta * wp.sqrt(m_eff * k_n)
         f_n = k_n * overlap + c_n * v_app
         if wp.static(clip_normal):
-            f_n = wp.max(f_n, zero)
+            if clip > zero:
+                f_n = wp.max(f_n, zero)
         out.diss_n = (f_n - k_n * overlap) * v_app * dt
         out.energy = half * k_n * overlap * overlap
         force = n * f_n

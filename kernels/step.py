@@ -91,13 +91,13 @@ def make_step_kernel(feat: Features):
         acc = f.new_accum(gravity * mi)
         bb = w * 2 + PAIR_BALL_BALL
         acc = f.ball_ball(
-            i, xi, vi, wi, ri, mi, period, mat[bb, 0], mat[bb, 1], mat[bb, 2], mat[bb, 3], dt,
+            i, xi, vi, wi, ri, mi, period, mat[bb, 0], mat[bb, 1], mat[bb, 2], mat[bb, 3], mat[bb, 4], dt,
             radius, mass, x_in, v_in, w_in, nbr, nbr_count, nbr_hist, acc,
         )
         if wp.static(feat.shell or feat.segments or feat.endwalls):
             bl = w * 2 + PAIR_BALL_LINER
             acc = f.ball_liner(
-                i, w, xi, vi, wi, ri, mi, theta, omega, mat[bl, 0], mat[bl, 1], mat[bl, 2], mat[bl, 3], dt,
+                i, w, xi, vi, wi, ri, mi, theta, omega, mat[bl, 0], mat[bl, 1], mat[bl, 2], mat[bl, 3], mat[bl, 4], dt,
                 world_shell_r, world_inner_r, world_length, seg_a, seg_b, seg_start, pts, pt_start,
                 wall_id, wall_hist, overflow, flag_slot, acc,
             )

@@ -160,3 +160,32 @@ def test_ball_at_rest_on_shell_stays_at_rest():
     assert np.linalg.norm(x[0] - np.array(x0[0])) < 1e-6
     assert np.linalg.norm(v[0]) < 1e-4
     assert abs(w[0, 2]) < 1e-2
+
+
+def _clipped_restitution(e, k, m_eff):
+    """Analytic restitution of the linear law when F_n is clipped at zero: the contact
+    ends when k x + c x' first reaches 0; the balls leave with x' at that instant."""
+    le = math.log(e)
+    zeta = -le / math.sqrt(math.pi**2 + le * le)
+    wn = math.sqrt(k / m_eff)
+    wd = wn * math.sqrt(1 - zeta**2)
+    t = np.linspace(1e-9, math.pi / wd, 200001)
+    x = np.exp(-zeta * wn * t) * np.sin(wd * t) / wd  # unit approach speed
+    xd = np.exp(-zeta * wn * t) * (np.cos(wd * t) - zeta * wn / wd * np.sin(wd * t))
+    f = k * x + 2 * zeta * math.sqrt(m_eff * k) * xd
+    i = np.argmax(f < 0)
+    return -xd[i]
+
+
+def test_clipped_normal_force_restitution():
+    e = 0.1
+    s = scene("2d", **{"mill.gravity": 0.0, "liner.kind": "plain", "materials.ball_ball.restitution": e,
+                       "materials.ball_ball.friction": 0.0, "materials.ball_liner.friction": 0.0,
+                       "materials.ball_ball.clip_normal": True, "time.steps_per_contact": 1000.0})
+    sim = Simulation(s, positions=[[-R - 0.002, 0, 0], [R + 0.002, 0, 0]],
+                     velocities=[[1.0, 0, 0], [-1.0, 0, 0]], threads=1)
+    assert sim.features.clip_normal
+    v0, v1, n = _impact(sim, 0, np.array([1.0, 0, 0]))
+    expected = _clipped_restitution(e, 4e5, sphere_mass(D) / 2)
+    assert expected > 1.3 * e  # clipping matters at low e
+    assert -v1 / v0 == pytest.approx(expected, rel=5e-3)

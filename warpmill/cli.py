@@ -184,21 +184,11 @@ def _static_arrays(m) -> dict:
 
 
 def _make_writer(args, scene, sim, series_names):
-    from .io import GLOBAL_SERIES, RunWriter
-
-    class _Writer(RunWriter):
-        # the runner gives every series one value per world; the shared ones are stored once
-        def append_series(self, row):
-            row = dict(row)
-            for k in GLOBAL_SERIES & row.keys():
-                v = np.asarray(row[k])
-                if v.ndim:
-                    row[k] = float(v.reshape(-1)[0])
-            super().append_series(row)
+    from .io import RunWriter
 
     m = sim.model
     try:
-        return _Writer(args.out, scene.to_toml(), scene.to_dict(), _static_arrays(m), m.n_worlds,
+        return RunWriter(args.out, scene.to_toml(), scene.to_dict(), _static_arrays(m), m.n_worlds,
                        series_names=series_names, overwrite=args.overwrite)
     except FileExistsError:
         raise UserError(f"--out {args.out}: file exists; refusing to overwrite it (add --overwrite to replace it)")
@@ -221,8 +211,9 @@ def cmd_run(args) -> int:
         if not args.no_progress:
             from tqdm import tqdm
 
+            tty = sys.stderr.isatty()
             bar = tqdm(total=1, unit="step", unit_scale=True, desc="warpmill run", file=sys.stderr,
-                       dynamic_ncols=True)
+                       dynamic_ncols=tty, mininterval=0.1 if tty else 5.0)
 
             def progress(done, total):
                 if bar.total != total:
@@ -232,14 +223,20 @@ def cmd_run(args) -> int:
 
         try:
             res = run(scene, writer=writer, progress=progress, sim=sim)
-        except BaseException:
+        except BaseException as e:
             if bar is not None:
                 bar.close()
                 bar = None
+            kept = ""
             if writer is not None:
                 writer.close(status="interrupted")
-                print(f"warpmill: {args.out}: closed with status 'interrupted' "
-                      f"({writer.n_series} samples, {writer.n_frames} frames kept)", file=sys.stderr)
+                kept = (f"; {args.out} closed with status 'interrupted' "
+                        f"({writer.n_series} samples, {writer.n_frames} frames kept)")
+            if isinstance(e, KeyboardInterrupt):
+                print(f"\nwarpmill: interrupted{kept}", file=sys.stderr)
+                return 130
+            if kept:
+                print(f"warpmill: the run failed{kept}", file=sys.stderr)
             raise
         finally:
             if bar is not None:

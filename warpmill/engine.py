@@ -26,6 +26,7 @@ from .model import Model, build_model
 from .scene import Scene
 
 wp.config.quiet = True
+wp.config.log_level = getattr(wp, "LOG_WARNING", getattr(wp.config, "log_level", None))
 
 TWO_THREAD_MIN_BALLS = 6000
 """Below this many balls a second CPU thread costs more than it saves: a hand-off

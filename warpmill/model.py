@@ -53,7 +53,7 @@ class Model:
     world_scale: np.ndarray
     """Factor from the simulated slice to the whole mill length (L / slice)."""
     mat: np.ndarray
-    """Per-world pair table, shape (2 w, 4): rows w*2 + pair, columns k_n, k_s, zeta, mu."""
+    """Per-world pair table, shape (2 w, 5): rows w*2 + pair, columns k_n, k_s, zeta, mu, clip."""
     seg_a: np.ndarray
     seg_b: np.ndarray
     seg_start: np.ndarray
@@ -88,7 +88,7 @@ def _features(scenes: list[Scene], liners: list[LinerGeometry]) -> Features:
         dim=2 if dim == "2d" else 3,
         float64=s0.run.precision == "float64",
         friction=friction,
-        clip_normal=any(getattr(s.materials, "clip_normal", False) for s in scenes),
+        clip_normal=any(m.clip_normal for s in scenes for m in (s.materials.ball_ball, s.materials.ball_liner)),
         shell=any(g.shell_radius is not None for g in liners),
         segments=any(len(g.segments) + len(g.points) > 0 for g in liners),
         endwalls=dim == "3d",
@@ -113,7 +113,7 @@ def build_model(
 
     radius, mass, inertia, world, xs = [], [], [], [], []
     seg_a, seg_b, seg_start, pts, pt_start = [], [], [0], [], [0]
-    mat = np.zeros((2 * len(scenes), 4))
+    mat = np.zeros((2 * len(scenes), 5))
     omega, shell_r, inner_r, length, scale = [], [], [], [], []
     reach = 0.0
     for w, (s, g) in enumerate(zip(scenes, liners)):
@@ -136,7 +136,7 @@ def build_model(
         xs.append(x)
         for pair, pm in ((0, s.materials.ball_ball), (1, s.materials.ball_liner)):
             mu = pm.friction if math.isfinite(pm.friction) else 1e30
-            mat[2 * w + pair] = (pm.kn, pm.ks, physics.damping_ratio(pm.restitution), mu)
+            mat[2 * w + pair] = (pm.kn, pm.ks, physics.damping_ratio(pm.restitution), mu, float(pm.clip_normal))
         omega.append(s.omega())
         shell_r.append(g.shell_radius if g.shell_radius is not None else 0.0)
         inner_r.append(g.inner_radius)

@@ -38,7 +38,7 @@ SERIES = (
 @dataclass
 class RunResult:
     series: dict = field(default_factory=dict)
-    """name -> array (n_samples, n_worlds); units in warpmill.io.UNITS."""
+    """name -> array (n_samples, n_worlds) (``time``: (n_samples,)); units in warpmill.io.UNITS."""
     steady: list = field(default_factory=list)
     """Per world: steady-state means and standard errors of the powers."""
     summary: dict = field(default_factory=dict)
@@ -70,7 +70,7 @@ class Probe:
         g = -sim.model.gravity[1]
         rev = np.zeros_like(omega) if self.t_rot is None else (sim.time - self.t_rot) * np.abs(omega) / (2 * math.pi)
         row = {
-            "time": np.full_like(omega, sim.time),
+            "time": sim.time,
             "revolution": rev,
             "liner_angle": sim.liner_angle(),
             "torque": torque,

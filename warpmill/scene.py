@@ -60,12 +60,15 @@ class Mill:
 @dataclass
 class PairMaterial:
     """Linear spring-dashpot-slider of one contact pair: kn [1, 1e12] N/m, ks [0, 1e12] N/m,
-    restitution (0, 1], friction [0, 1e6] or inf (inf = no sliding)."""
+    restitution (0, 1], friction [0, 1e6] or inf (inf = no sliding); clip_normal: clip the
+    normal force at zero (no attraction at the end of a damped contact; restitution is
+    then a little above e)."""
 
     kn: float
     ks: float
     restitution: float
     friction: float
+    clip_normal: bool = False
 
 
 @dataclass
@@ -170,7 +173,7 @@ def _is_num(v, integer=False):
 
 class _Rule:
     """How one field is checked: kind "float" | "int" (range lo..hi, bounds "[]", "(]", ...),
-    "str" (one of options), "device", "path" (file path or None) or "pairs" (list of 2-lists)."""
+    "str" (one of options), "bool", "device", "path" (file path or None) or "pairs" (list of 2-lists)."""
 
     def __init__(self, kind, lo=0, hi=0, bounds="[]", unit="", optional=False, inf_ok=False, options=()):
         self.kind, self.lo, self.hi, self.bounds, self.unit = kind, lo, hi, bounds, unit
@@ -203,6 +206,8 @@ class _Rule:
             hi_ok = v < self.hi if self.bounds[1] == ")" else v <= self.hi
             if not (lo_ok and hi_ok):
                 raise SceneError(bad + f"in {self.range()}")
+        elif k == "bool" and not isinstance(v, bool):
+            raise SceneError(bad + "true or false")
         elif k == "str" and (not isinstance(v, str) or v not in self.options):
             raise SceneError(bad + f"one of {', '.join(map(repr, self.options))}")
         elif k == "device" and (not isinstance(v, str) or not re.fullmatch(r"cpu|cuda(:\d+)?", v)):
@@ -232,7 +237,8 @@ def _choice(*options):
 
 
 _PAIR = {"kn": _num(1, 1e12, unit="N/m"), "ks": _num(0, 1e12, unit="N/m"),
-         "restitution": _num(0, 1, "(]"), "friction": _num(0, 1e6, inf_ok=True)}
+         "restitution": _num(0, 1, "(]"), "friction": _num(0, 1e6, inf_ok=True),
+         "clip_normal": _Rule("bool")}
 _SCHEMA = {
     "mill": {"radius": _num(0.01, 20, "(]", "m"), "length": _num(0, 100, "(]", "m"),
              "direction": _choice("cw", "ccw"),
