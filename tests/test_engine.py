@@ -163,3 +163,18 @@ def test_liner_slot_overflow_grows_and_keeps_contacts():
     sim2.step(20000)
     assert sim2.n_slots >= 2
     assert np.all(np.isfinite(sim2.state_numpy()[0]))
+
+
+def test_fill_is_reproducible_from_the_seed_and_does_not_overlap():
+    from warpmill.model import build_model
+
+    for dim in ("2d", "3d"):
+        a = build_model(scene(dim)).x0
+        b = build_model(scene(dim)).x0
+        c = build_model(scene(dim, **{"run.seed": 1})).x0
+        np.testing.assert_array_equal(a, b)
+        assert np.abs(a - c).max() > 1e-4
+        d = np.linalg.norm(a[:, None, :] - a[None, :, :], axis=2)
+        np.fill_diagonal(d, 1.0)
+        assert d.min() > 0.03  # no two 30 mm balls overlap
+        assert np.median(a[:, 1]) < 0.0  # in the lower part of the mill
