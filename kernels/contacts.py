@@ -18,6 +18,8 @@ import functools
 
 import warp as wp
 
+from .events import (KIND_BALL_BALL, KIND_BALL_ENDWALL, KIND_BALL_LIFTER, KIND_BALL_SHELL, Event,
+                     EventState, make_event_funcs)
 from .features import Features
 from .law import make_law
 
@@ -35,6 +37,7 @@ def make_contact_funcs(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     ContactOut, contact_law = make_law(float_t, feat.friction, feat.clip_normal)
+    closed_state, emit = make_event_funcs()
 
     @wp.func
     def min_image(d: vec3, period: float_t) -> vec3:
@@ -83,6 +86,13 @@ def make_contact_funcs(feat: Features):
         # Data in/out:
         nbr_hist: wp.array2d(dtype=vec3),
         acc: Accum,
+        # Events:
+        w: int,
+        t_now: wp.float64,
+        ev_nbr: wp.array2d(dtype=EventState),
+        ev_buf: wp.array2d(dtype=Event),
+        ev_count: wp.array(dtype=int),
+        flag_slot: int,
     ) -> Accum:
         half = float_t(0.5)
         zero = float_t(0.0)
@@ -110,14 +120,33 @@ def make_contact_funcs(feat: Features):
                 acc.energy = acc.energy + half * out.energy
                 if wp.static(feat.friction):
                     nbr_hist[i, k] = out.hist
+                if wp.static(feat.events):
+                    if i < j:
+                        ev = ev_nbr[i, k]
+                        if ev.t0 < wp.float64(0.0):
+                            vn = wp.dot(v_rel, n)
+                            ev.t0 = t_now
+                            ev.e_imp = wp.float64(half * m_eff * vn * vn)
+                        ev.dn = ev.dn + wp.float64(out.diss_n)
+                        ev.dt = ev.dt + wp.float64(out.diss_t)
+                        ev_nbr[i, k] = ev
             else:
+                leftover = zero
                 if wp.static(feat.friction):
                     h = nbr_hist[i, k]
                     h2 = wp.dot(h, h)
                     if h2 > zero:
                         # the spring's leftover energy is lost when the contact ends
-                        acc.diss_t = acc.diss_t + half * half * k_s * h2
+                        leftover = half * k_s * h2
+                        acc.diss_t = acc.diss_t + half * leftover
                         nbr_hist[i, k] = vec3(zero, zero, zero)
+                if wp.static(feat.events):
+                    if i < j:
+                        ev = ev_nbr[i, k]
+                        if ev.t0 >= wp.float64(0.0):
+                            ev.dt = ev.dt + wp.float64(leftover)
+                            emit(ev_buf, ev_count, flag_slot, KIND_BALL_BALL, w, i, j, ev, t_now)
+                            ev_nbr[i, k] = closed_state()
         return acc
 
     @wp.func
@@ -144,6 +173,8 @@ def make_contact_funcs(feat: Features):
         flag_slot: int,
         acc: Accum,
         touched: int,
+        t_now: wp.float64,
+        ev_wall: wp.array2d(dtype=EventState),
     ):
         """One contact of ball i with liner element ``elem`` at point q (lab frame)."""
         zero = float_t(0.0)
@@ -152,7 +183,8 @@ def make_contact_funcs(feat: Features):
         v_rel = vi + wp.cross(wi, arm) - v_wall
         hist = vec3(zero, zero, zero)
         slot = int(-1)
-        if wp.static(feat.friction):
+        fresh = False
+        if wp.static(feat.liner_slots):
             free = int(-1)
             for k in range(wall_id.shape[1]):
                 idk = wall_id[i, k]
@@ -161,17 +193,31 @@ def make_contact_funcs(feat: Features):
                 if idk < 0 and free < 0:
                     free = k
             if slot >= 0:
-                hist = wall_hist[i, slot]
+                if wp.static(feat.friction):
+                    hist = wall_hist[i, slot]
             elif free >= 0:
                 slot = free
+                fresh = True
                 wall_id[i, slot] = elem
             else:
                 overflow[flag_slot] = 1  # contact still computed, without history
         out = contact_law(n, overlap, v_rel, hist, mi, k_n, k_s, zeta, mu, clip, dt)
-        if wp.static(feat.friction):
+        if wp.static(feat.liner_slots):
             if slot >= 0:
-                wall_hist[i, slot] = out.hist
+                if wp.static(feat.friction):
+                    wall_hist[i, slot] = out.hist
                 touched = touched | (1 << slot)
+                if wp.static(feat.events):
+                    ev = ev_wall[i, slot]
+                    if fresh:
+                        vn = wp.dot(v_rel, n)
+                        ev.t0 = t_now
+                        ev.e_imp = wp.float64(float_t(0.5) * mi * vn * vn)
+                        ev.dn = wp.float64(0.0)
+                        ev.dt = wp.float64(0.0)
+                    ev.dn = ev.dn + wp.float64(out.diss_n)
+                    ev.dt = ev.dt + wp.float64(out.diss_t)
+                    ev_wall[i, slot] = ev
         acc.force = acc.force + out.force
         acc.torque = acc.torque + wp.cross(arm, out.force)
         acc.diss_n = acc.diss_n + out.diss_n
@@ -212,6 +258,11 @@ def make_contact_funcs(feat: Features):
         overflow: wp.array(dtype=int),
         flag_slot: int,
         acc: Accum,
+        # Events:
+        t_now: wp.float64,
+        ev_wall: wp.array2d(dtype=EventState),
+        ev_buf: wp.array2d(dtype=Event),
+        ev_count: wp.array(dtype=int),
     ) -> Accum:
         zero = float_t(0.0)
         one = float_t(1.0)
@@ -226,19 +277,19 @@ def make_contact_funcs(feat: Features):
                 q = vec3(-n[0] * big_r, -n[1] * big_r, xi[2])
                 acc, touched = liner_contact(
                     i, SHELL_ID, q, n, overlap, omega, xi, vi, wi, mi, k_n, k_s, zeta, mu, clip, dt,
-                    wall_id, wall_hist, overflow, flag_slot, acc, touched,
+                    wall_id, wall_hist, overflow, flag_slot, acc, touched, t_now, ev_wall,
                 )
         if wp.static(feat.endwalls):
             length = world_length[w]
             if xi[2] < ri:
                 acc, touched = liner_contact(
                     i, ENDWALL0_ID, vec3(xi[0], xi[1], zero), vec3(zero, zero, one), ri - xi[2], omega,
-                    xi, vi, wi, mi, k_n, k_s, zeta, mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
+                    xi, vi, wi, mi, k_n, k_s, zeta, mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched, t_now, ev_wall,
                 )
             if xi[2] > length - ri:
                 acc, touched = liner_contact(
                     i, ENDWALL1_ID, vec3(xi[0], xi[1], length), vec3(zero, zero, -one), ri - (length - xi[2]),
-                    omega, xi, vi, wi, mi, k_n, k_s, zeta, mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
+                    omega, xi, vi, wi, mi, k_n, k_s, zeta, mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched, t_now, ev_wall,
                 )
         if wp.static(feat.segments):
             if rho > world_inner_r[w] - ri:
@@ -268,7 +319,7 @@ def make_contact_funcs(feat: Features):
                             q = vec3(c * qx - s * qy, s * qx + c * qy, xi[2])
                             acc, touched = liner_contact(
                                 i, FIRST_ELEMENT_ID + k, q, n, overlap, omega, xi, vi, wi, mi, k_n, k_s, zeta,
-                                mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
+                                mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched, t_now, ev_wall,
                             )
                 p0 = pt_start[w]
                 p1 = pt_start[w + 1]
@@ -284,15 +335,29 @@ def make_contact_funcs(feat: Features):
                         q = vec3(c * p[0] - s * p[1], s * p[0] + c * p[1], xi[2])
                         acc, touched = liner_contact(
                             i, FIRST_ELEMENT_ID + n_seg_all + k, q, n, overlap, omega, xi, vi, wi, mi, k_n, k_s,
-                            zeta, mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
+                            zeta, mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched, t_now, ev_wall,
                         )
-        if wp.static(feat.friction):
+        if wp.static(feat.liner_slots):
             # contacts that ended this step free their slot; their spring energy is lost
             for k in range(wall_id.shape[1]):
-                if wall_id[i, k] >= 0 and (touched & (1 << k)) == 0:
-                    h = wall_hist[i, k]
-                    acc.diss_t = acc.diss_t + float_t(0.5) * k_s * wp.dot(h, h)
-                    wall_hist[i, k] = vec3(zero, zero, zero)
+                elem = wall_id[i, k]
+                if elem >= 0 and (touched & (1 << k)) == 0:
+                    leftover = zero
+                    if wp.static(feat.friction):
+                        h = wall_hist[i, k]
+                        leftover = float_t(0.5) * k_s * wp.dot(h, h)
+                        acc.diss_t = acc.diss_t + leftover
+                        wall_hist[i, k] = vec3(zero, zero, zero)
+                    if wp.static(feat.events):
+                        ev = ev_wall[i, k]
+                        ev.dt = ev.dt + wp.float64(leftover)
+                        kind = KIND_BALL_LIFTER
+                        if elem == SHELL_ID:
+                            kind = KIND_BALL_SHELL
+                        elif elem < FIRST_ELEMENT_ID:
+                            kind = KIND_BALL_ENDWALL
+                        emit(ev_buf, ev_count, flag_slot, kind, w, i, elem, ev, t_now)
+                        ev_wall[i, k] = closed_state()
                     wall_id[i, k] = -1
         return acc
 

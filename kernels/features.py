@@ -26,6 +26,13 @@ class Features:
     """Flat end walls at z = 0 and z = L (full 3D mill)."""
     periodic: bool = False
     """Periodic along z with period T (slab)."""
+    events: bool = False
+    """Log every collision event (first touch to separation) for impact energy spectra."""
+
+    @property
+    def liner_slots(self) -> bool:
+        """Liner contacts need per-ball slots keyed by element (history or events)."""
+        return self.friction or self.events
 
     @property
     def float_t(self):
@@ -37,7 +44,7 @@ class Features:
 
     def label(self) -> str:
         parts = [f"{self.dim}d", "f64" if self.float64 else "f32"]
-        for name in ("friction", "clip_normal", "shell", "segments", "endwalls", "periodic"):
+        for name in ("friction", "clip_normal", "shell", "segments", "endwalls", "periodic", "events"):
             if getattr(self, name):
                 parts.append(name)
         return "-".join(parts)

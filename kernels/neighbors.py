@@ -20,6 +20,7 @@ import functools
 
 import warp as wp
 
+from .events import EventState, make_event_funcs
 from .features import Features
 
 
@@ -27,6 +28,7 @@ from .features import Features
 def make_neighbor_kernels(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
+    closed_state, _emit = make_event_funcs()
 
     @wp.kernel(module="unique")
     def grid_points(
@@ -55,6 +57,8 @@ def make_neighbor_kernels(feat: Features):
         hist_old: wp.array2d(dtype=vec3),
         nbr_out: wp.array2d(dtype=int),
         hist_out: wp.array2d(dtype=vec3),
+        ev_old: wp.array2d(dtype=EventState),
+        ev_out: wp.array2d(dtype=EventState),
     ) -> int:
         """Append j to i's list when within cut-off; returns the new count."""
         d = xi - x_in[j]
@@ -65,11 +69,17 @@ def make_neighbor_kernels(feat: Features):
                 nbr_out[i, count] = j
                 zero = float_t(0.0)
                 h = vec3(zero, zero, zero)
-                if wp.static(feat.friction):
+                ev = closed_state()
+                if wp.static(feat.friction or feat.events):
                     for k in range(old_count):
                         if nbr_old[i, k] == j:
-                            h = hist_old[i, k]
+                            if wp.static(feat.friction):
+                                h = hist_old[i, k]
+                            if wp.static(feat.events):
+                                ev = ev_old[i, k]
                 hist_out[i, count] = h
+                if wp.static(feat.events):
+                    ev_out[i, count] = ev
             return count + 1
         return count
 
@@ -89,10 +99,12 @@ def make_neighbor_kernels(feat: Features):
         nbr_old: wp.array2d(dtype=int),
         count_old: wp.array(dtype=int),
         hist_old: wp.array2d(dtype=vec3),
+        ev_old: wp.array2d(dtype=EventState),
         # Data out:
         nbr_out: wp.array2d(dtype=int),
         count_out: wp.array(dtype=int),
         hist_out: wp.array2d(dtype=vec3),
+        ev_out: wp.array2d(dtype=EventState),
         x_build: wp.array(dtype=vec3),
     ):
         i = wp.tid() + offset
@@ -106,7 +118,7 @@ def make_neighbor_kernels(feat: Features):
         for j in wp.hash_grid_query(grid, p, query_r):
             if j != i:
                 count = add_candidate(i, j, zero, xi, ri, skin, count, x_in, radius,
-                                      nbr_old, old_count, hist_old, nbr_out, hist_out)
+                                      nbr_old, old_count, hist_old, nbr_out, hist_out, ev_old, ev_out)
         if wp.static(feat.periodic):
             period = world_length[ball_world[i]]
             reach = ri + r_max + skin
@@ -114,12 +126,12 @@ def make_neighbor_kernels(feat: Features):
                 for j in wp.hash_grid_query(grid, p + wp.vec3(0.0, 0.0, float(period)), query_r):
                     if j != i:
                         count = add_candidate(i, j, period, xi, ri, skin, count, x_in, radius,
-                                              nbr_old, old_count, hist_old, nbr_out, hist_out)
+                                              nbr_old, old_count, hist_old, nbr_out, hist_out, ev_old, ev_out)
             if xi[2] > period - reach:
                 for j in wp.hash_grid_query(grid, p - wp.vec3(0.0, 0.0, float(period)), query_r):
                     if j != i:
                         count = add_candidate(i, j, -period, xi, ri, skin, count, x_in, radius,
-                                              nbr_old, old_count, hist_old, nbr_out, hist_out)
+                                              nbr_old, old_count, hist_old, nbr_out, hist_out, ev_old, ev_out)
         count_out[i] = count
         x_build[i] = xi
 
@@ -136,10 +148,12 @@ def make_neighbor_kernels(feat: Features):
         nbr_old: wp.array2d(dtype=int),
         count_old: wp.array(dtype=int),
         hist_old: wp.array2d(dtype=vec3),
+        ev_old: wp.array2d(dtype=EventState),
         # Data out:
         nbr_out: wp.array2d(dtype=int),
         count_out: wp.array(dtype=int),
         hist_out: wp.array2d(dtype=vec3),
+        ev_out: wp.array2d(dtype=EventState),
         x_build: wp.array(dtype=vec3),
     ):
         """O(N^2) list build: the oracle for the hash-grid build."""
@@ -157,7 +171,7 @@ def make_neighbor_kernels(feat: Features):
                     dz = xi[2] - x_in[j][2]
                     shift = -period * wp.floor(dz / period + float_t(0.5))
                 count = add_candidate(i, j, shift, xi, ri, skin, count, x_in, radius,
-                                      nbr_old, old_count, hist_old, nbr_out, hist_out)
+                                      nbr_old, old_count, hist_old, nbr_out, hist_out, ev_old, ev_out)
         count_out[i] = count
         x_build[i] = xi
 

@@ -13,6 +13,7 @@ import functools
 import warp as wp
 
 from .contacts import PAIR_BALL_BALL, PAIR_BALL_LINER, make_contact_funcs
+from .events import Event, EventState
 from .features import Features
 from .integrate import make_integrator
 
@@ -63,6 +64,10 @@ def make_step_kernel(feat: Features):
         acc_torque: wp.array(dtype=wp.float64),
         acc_diss_n: wp.array(dtype=wp.float64),
         acc_diss_t: wp.array(dtype=wp.float64),
+        ev_nbr: wp.array2d(dtype=EventState),
+        ev_wall: wp.array2d(dtype=EventState),
+        ev_buf: wp.array2d(dtype=Event),
+        ev_count: wp.array(dtype=int),
         # Data out:
         x_out: wp.array(dtype=vec3),
         v_out: wp.array(dtype=vec3),
@@ -86,6 +91,7 @@ def make_step_kernel(feat: Features):
         two_pi = wp.float64(6.283185307179586)
         theta64 = theta64 - two_pi * wp.floor(theta64 / two_pi)
         theta = float_t(theta64)
+        t_now = wp.float64(dt) * wp.float64(step_index)
         omega = float_t(omega64)
 
         acc = f.new_accum(gravity * mi)
@@ -93,13 +99,14 @@ def make_step_kernel(feat: Features):
         acc = f.ball_ball(
             i, xi, vi, wi, ri, mi, period, mat[bb, 0], mat[bb, 1], mat[bb, 2], mat[bb, 3], mat[bb, 4], dt,
             radius, mass, x_in, v_in, w_in, nbr, nbr_count, nbr_hist, acc,
+            w, t_now, ev_nbr, ev_buf, ev_count, flag_slot,
         )
         if wp.static(feat.shell or feat.segments or feat.endwalls):
             bl = w * 2 + PAIR_BALL_LINER
             acc = f.ball_liner(
                 i, w, xi, vi, wi, ri, mi, theta, omega, mat[bl, 0], mat[bl, 1], mat[bl, 2], mat[bl, 3], mat[bl, 4], dt,
                 world_shell_r, world_inner_r, world_length, seg_a, seg_b, seg_start, pts, pt_start,
-                wall_id, wall_hist, overflow, flag_slot, acc,
+                wall_id, wall_hist, overflow, flag_slot, acc, t_now, ev_wall, ev_buf, ev_count,
             )
 
         x_new, v_new, w_new = integrate(xi, vi, wi, acc.force, acc.torque, inv_mass[i], inv_inertia[i], dt, period)

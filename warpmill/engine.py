@@ -18,6 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import warp as wp
 
+from warpmill.kernels.events import Event, EventState
 from warpmill.kernels.features import Features
 from warpmill.kernels.neighbors import make_neighbor_kernels
 from warpmill.kernels.step import make_step_kernel
@@ -123,7 +124,7 @@ class Simulation:
         self.acc_diss_t = wp.zeros(n, dtype=wp.float64, device=dev)
         self.move_flag = wp.zeros(2, dtype=wp.int32, device=dev)
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
-        self.n_slots = 4 if self.features.friction else 1
+        self.n_slots = 4 if self.features.liner_slots else 1
         self.wall_id = wp.full((n, self.n_slots), -1, dtype=wp.int32, device=dev)
         self.wall_hist = wp.zeros((n, self.n_slots), dtype=v3, device=dev)
         self.x_build = wp.zeros(n, dtype=v3, device=dev)
@@ -131,8 +132,17 @@ class Simulation:
         self.nbr = [wp.zeros((n, self.nbr_cap), dtype=wp.int32, device=dev) for _ in range(2)]
         self.nbr_hist = [wp.zeros((n, self.nbr_cap), dtype=v3, device=dev) for _ in range(2)]
         self.nbr_count = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
+        ev_shape = (n, self.nbr_cap) if self.features.events else (1, 1)
+        self.ev_nbr = [self._closed_events(ev_shape) for _ in range(2)]
+        self.ev_wall = self._closed_events((n, self.n_slots) if self.features.events else (1, 1))
+        self.drain_every = 8
+        self.ev_count = wp.zeros(2, dtype=wp.int32, device=dev)
+        self.ev_buf = wp.zeros((2, 1), dtype=Event, device=dev)
+        self._size_event_buffer()
+        self.events: list[np.ndarray] = []
         self.nlist = 0
         self.n_rebuilds = 0
+        self.n_slot_overflows = 0
         self.r_max = float(m.radius.max())
         cell = 2.0 * self.r_max + m.skin
         dims = (128, 128, 4) if self.features.dim == 2 else (64, 64, 32)
@@ -147,6 +157,79 @@ class Simulation:
         self._move_np = self.move_flag.numpy() if self.device.is_cpu else None
         self._overflow_np = self.overflow.numpy() if self.device.is_cpu else None
         self.build_neighbors()
+
+    # ------------------------------------------------------------------ events
+    def _closed_events(self, shape):
+        a = np.zeros(shape, dtype=EventState.numpy_dtype())
+        a["t0"] = -1.0
+        return wp.array(a, dtype=EventState, device=self.device)
+
+    def _size_event_buffer(self):
+        """Room for every event the slots can end between two drains: a slot ends at
+        most one event per two steps, so the buffer cannot overflow."""
+        if not self.features.events:
+            return
+        n = self.model.n_balls
+        per_thread = n * (self.nbr_cap + self.n_slots) * ((self.drain_every + 1) // 2 + 1)
+        if self.ev_buf.shape[1] < per_thread:
+            self.drain_events()
+            self.ev_buf = wp.zeros((2, per_thread), dtype=Event, device=self.device)
+            self._launches = {}
+
+    def drain_events(self):
+        """Move the events ended since the last drain to ``self.events``."""
+        if not self.features.events:
+            return
+        counts = self.ev_count.numpy()
+        if counts.any():
+            cap = self.ev_buf.shape[1]
+            if counts.max() > cap:  # cannot happen by the sizing above; never drop silently
+                raise RuntimeError(f"collision event buffer overflow ({counts.max()} > {cap})")
+            buf = self.ev_buf.numpy()
+            self.events.extend(buf[s, : counts[s]].copy() for s in range(2) if counts[s])
+            self.ev_count.zero_()
+
+    def take_events(self, close_open: bool = False) -> np.ndarray:
+        """Events recorded so far (structured array: kind, world, i, j, t0, t1, e_imp,
+        dn, dt), then cleared.  ``close_open`` also returns the events still open now,
+        with t1 = now and the dissipation so far (so totals balance)."""
+        self.drain_events()
+        out = list(self.events)
+        self.events = []
+        if close_open and self.features.events:
+            out.append(self.open_events())
+        if not out:
+            return np.zeros(0, dtype=Event.numpy_dtype())
+        return np.concatenate(out)
+
+    def open_events(self) -> np.ndarray:
+        """The events in progress (not removed), closed at the current time."""
+        rows = []
+        bw = self.ball_world_np
+        nb = self.nbr[self.nlist].numpy()
+        st = self.ev_nbr[self.nlist].numpy()
+        live = np.arange(nb.shape[1])[None, :] < self.nbr_count[self.nlist].numpy()[:, None]
+        ii, kk = np.nonzero((st["t0"] >= 0) & live)
+        ev = np.zeros(len(ii), dtype=Event.numpy_dtype())
+        ev["kind"] = 0
+        ev["i"], ev["j"] = ii, nb[ii, kk]
+        for f in ("t0", "e_imp", "dn", "dt"):
+            ev[f] = st[f][ii, kk]
+        rows.append(ev)
+        sw = self.ev_wall.numpy()
+        ids = self.wall_id.numpy()
+        ii, kk = np.nonzero((ids >= 0) & (sw["t0"] >= 0))
+        ev = np.zeros(len(ii), dtype=Event.numpy_dtype())
+        elem = ids[ii, kk]
+        ev["kind"] = np.where(elem == 0, 2, np.where(elem < 3, 3, 1))
+        ev["i"], ev["j"] = ii, elem
+        for f in ("t0", "e_imp", "dn", "dt"):
+            ev[f] = sw[f][ii, kk]
+        rows.append(ev)
+        out = np.concatenate(rows)
+        out["world"] = bw[out["i"]]
+        out["t1"] = self.time
+        return out
 
     # ------------------------------------------------------------------ launches
     def _split(self, fn):
@@ -177,13 +260,15 @@ class Simulation:
                     wp.launch(self.k_build_grid, dim=cnt, device=self.device, inputs=[
                         self.grid.id, off, self.radius, self.ball_world, self.world_length, ft(self.r_max),
                         ft(m.skin), x, self.grid_pts, self.nbr[old], self.nbr_count[old], self.nbr_hist[old],
-                        self.nbr[new], self.nbr_count[new], self.nbr_hist[new], self.x_build])
+                        self.ev_nbr[old], self.nbr[new], self.nbr_count[new], self.nbr_hist[new],
+                        self.ev_nbr[new], self.x_build])
             else:
                 def launch(off, cnt, slot):
                     wp.launch(self.k_build_brute, dim=cnt, device=self.device, inputs=[
                         off, self.radius, self.ball_world, self.world_length, ft(m.skin), x,
-                        self.nbr[old], self.nbr_count[old], self.nbr_hist[old],
-                        self.nbr[new], self.nbr_count[new], self.nbr_hist[new], self.x_build])
+                        self.nbr[old], self.nbr_count[old], self.nbr_hist[old], self.ev_nbr[old],
+                        self.nbr[new], self.nbr_count[new], self.nbr_hist[new], self.ev_nbr[new],
+                        self.x_build])
             self._split(launch)
             max_count = int(self.nbr_count[new].numpy().max()) if m.n_balls else 0
             if max_count <= self.nbr_cap:
@@ -207,7 +292,13 @@ class Simulation:
                 nb.assign(np.pad(self.nbr[b].numpy(), ((0, 0), (0, cap - old_cap))))
                 nh.assign(np.pad(self.nbr_hist[b].numpy(), ((0, 0), (0, cap - old_cap), (0, 0))))
             self.nbr[b], self.nbr_hist[b] = nb, nh
+            if self.features.events:
+                ev = np.zeros((n, cap), dtype=EventState.numpy_dtype())
+                ev["t0"] = -1.0
+                ev[:, :old_cap] = self.ev_nbr[b].numpy()
+                self.ev_nbr[b] = wp.array(ev, dtype=EventState, device=self.device)
         self.nbr_cap = cap
+        self._size_event_buffer()
         self._launches = {}
 
     def _grow_slots(self):
@@ -218,7 +309,13 @@ class Simulation:
         hist[:, : self.n_slots] = self.wall_hist.numpy()
         self.wall_id = wp.array(ids, dtype=wp.int32, device=self.device)
         self.wall_hist = wp.array(hist, dtype=self.vec3, device=self.device)
+        if self.features.events:
+            ev = np.zeros((self.model.n_balls, k), dtype=EventState.numpy_dtype())
+            ev["t0"] = -1.0
+            ev[:, : self.n_slots] = self.ev_wall.numpy()
+            self.ev_wall = wp.array(ev, dtype=EventState, device=self.device)
         self.n_slots = k
+        self._size_event_buffer()
         self._launches = {}
 
     def _step_launch(self, a: int, lst: int, off: int, cnt: int, slot: int):
@@ -238,7 +335,7 @@ class Simulation:
                 self.pt_start,
                 self.x[a], self.v[a], self.w[a], self.nbr[lst], self.nbr_count[lst], self.x_build,
                 self.nbr_hist[lst], self.wall_id, self.wall_hist, self.acc_torque, self.acc_diss_n,
-                self.acc_diss_t,
+                self.acc_diss_t, self.ev_nbr[lst], self.ev_wall, self.ev_buf, self.ev_count,
                 self.x[b], self.v[b], self.w[b], self.force, self.torque, self.elastic,
                 self.move_flag, self.overflow])
             self._launches[key] = cmd
@@ -261,9 +358,12 @@ class Simulation:
             flags = self._move_np if cpu else self.move_flag.numpy()
             if flags.any():
                 self.build_neighbors()
-            if self.features.friction and (self._overflow_np if cpu else self.overflow.numpy()).any():
+            if self.features.liner_slots and (self._overflow_np if cpu else self.overflow.numpy()).any():
                 self.overflow.zero_()
+                self.n_slot_overflows += 1
                 self._grow_slots()
+            if self.features.events and self.step_index % self.drain_every == 0:
+                self.drain_events()
 
     # ------------------------------------------------------------------ control
     def set_omega(self, omega: np.ndarray | float):

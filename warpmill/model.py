@@ -93,6 +93,7 @@ def _features(scenes: list[Scene], liners: list[LinerGeometry]) -> Features:
         segments=any(len(g.segments) + len(g.points) > 0 for g in liners),
         endwalls=dim == "3d",
         periodic=dim == "slab",
+        events=any(s.run.events for s in scenes),
     )
 
 

@@ -154,12 +154,14 @@ class Time:
 @dataclass
 class Run:
     """device "cpu" | "cuda" | "cuda:N"; precision "float32" | "float64"; seed >= 0;
-    threads 0 (auto), 1 or 2."""
+    threads 0 (auto), 1 or 2; events: record every collision event (first touch to
+    separation) for the impact energy spectra (compiled in only when true)."""
 
     device: str = "cpu"
     precision: str = "float32"
     seed: int = 0
     threads: int = 0
+    events: bool = False
 
 
 # ----------------------------------------------------------------------------- field rules
@@ -259,7 +261,7 @@ _SCHEMA = {
              "steady_start_rev": _num(0, 1e4), "steady_end_rev": _num(0, 1e4, "(]", optional=True),
              "sample_interval": _num(0, 1e3, "(]", "s"), "frame_interval": _num(0, 1e3, "(]", "s")},
     "run": {"device": _Rule("device"), "precision": _choice("float32", "float64"),
-            "seed": _int(0, 2**63 - 1), "threads": _int(0, 2)},
+            "seed": _int(0, 2**63 - 1), "threads": _int(0, 2), "events": _Rule("bool")},
 }
 _SECTIONS = ("mill", "liner", "media", "materials", "domain", "time", "run")
 _TYPES = {"mill": Mill, "liner": Liner, "media": Media, "materials": Materials,
