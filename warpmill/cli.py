@@ -11,7 +11,8 @@ a bare word is a string, ``none`` unsets an optional field), ``--out run.h5``
 
 JSON summary keys (``--json``): n_balls, n_worlds, dimension, device, precision,
 threads, dt_s, steps, sim_time_s, wall_time_s, particle_steps_per_s,
-neighbor_rebuilds, speed_rpm, percent_critical, steady_revolutions [start, end],
+neighbor_rebuilds, liner_slot_overflows, events (collision events recorded; 0 unless
+run.events), speed_rpm, percent_critical, steady_revolutions [start, end],
 slice_thickness_m, mill_length_m, and for each route R in power_torque,
 power_balance, power_dissipation: R_W (whole mill length), R_W_stderr, R_W_per_m;
 plus out (the HDF5 path or null).  A value that is not finite (e.g. a standard
@@ -42,7 +43,8 @@ ROUTES = (("power_torque", "torque route"), ("power_balance", "balance route"),
 
 SUMMARY_KEYS = (
     "n_balls", "n_worlds", "dimension", "device", "precision", "threads", "dt_s", "steps", "sim_time_s",
-    "wall_time_s", "particle_steps_per_s", "neighbor_rebuilds", "speed_rpm", "percent_critical",
+    "wall_time_s", "particle_steps_per_s", "neighbor_rebuilds", "liner_slot_overflows", "events",
+    "speed_rpm", "percent_critical",
     "steady_revolutions", "slice_thickness_m", "mill_length_m",
     *(f"{r}{suffix}" for r, _ in ROUTES for suffix in ("_W", "_W_stderr", "_W_per_m")),
     "out",

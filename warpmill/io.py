@@ -68,6 +68,14 @@ GLOBAL_SERIES = frozenset({"time", "step", "wall_time", "dt"})
 FRAME_NAMES = ("time", "liner_angle", "positions", "velocities", "spins")
 
 
+EVENT_FIELDS = (("kind", "i4"), ("world", "i4"), ("i", "i4"), ("j", "i4"), ("t0", "f8"), ("t1", "f8"),
+                ("e_imp", "f8"), ("dn", "f8"), ("dt", "f8"))
+"""Collision event table: one row per event from first touch (t0) to separation (t1)."""
+EVENT_UNITS = {"kind": "1", "world": "1", "i": "1", "j": "1", "t0": "s", "t1": "s",
+               "e_imp": "J (impact energy 1/2 m* v_n^2 at first touch)",
+               "dn": "J (normal dissipation)", "dt": "J (tangential dissipation)"}
+
+
 def _unit(name: str) -> str:
     try:
         return UNITS[name]
@@ -210,6 +218,11 @@ class RunWriter:
             ds = frames.create_dataset(name, shape=shape, maxshape=(None,) + shape[1:],
                                        chunks=chunk, dtype="f8" if name == "time" else "f4")
             ds.attrs["units"] = UNITS[name]
+        ev = f.create_group("events")
+        for name, dtype in EVENT_FIELDS:
+            ds = ev.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(8192,), dtype=dtype)
+            ds.attrs["units"] = EVENT_UNITS[name]
+        ev.attrs["kinds"] = "0 ball-ball, 1 ball-lifter, 2 ball-shell, 3 ball-endwall"
         f.flush()
         f.swmr_mode = True
 
@@ -238,6 +251,22 @@ class RunWriter:
                 if name in values:
                     ds[i] = values[name]
             self.n_series = i + 1
+            self._tick()
+
+    def append_events(self, events: np.ndarray) -> None:
+        """Append collision events: a structured array with the fields of EVENT_FIELDS
+        (``Simulation.take_events()``); ``kind``: 0 ball-ball, 1 ball-lifter,
+        2 ball-shell, 3 ball-endwall; ``j``: partner ball or liner element."""
+        self._check_open()
+        k = len(events)
+        if not k:
+            return
+        g = self._f["events"]
+        with self._atomic():
+            n0 = g["t0"].shape[0]
+            for name, _ in EVENT_FIELDS:
+                g[name].resize(n0 + k, axis=0)
+                g[name][n0:] = events[name]
             self._tick()
 
     def append_frame(self, t: float, liner_angle, positions, velocities, spins) -> None:
@@ -363,7 +392,8 @@ def read_run(path) -> dict[str, Any]:
     """Read a run file, complete or not (a live or dead writer's file is read to its last flush).
 
     Returns {"status", "attrs", "scene_toml", "scene" (flattened attrs), "model",
-    "series", "frames", "units", "summary", "analysis": {name: {"arrays", "attrs"}}}.
+    "series", "frames", "events" (columns of EVENT_FIELDS), "units", "summary",
+    "analysis": {name: {"arrays", "attrs"}}}.
     Series (and frames) are cut to their common length, so rows line up.
     """
     with _open_read(path) as f:
@@ -371,11 +401,12 @@ def read_run(path) -> dict[str, Any]:
         out["status"] = out["attrs"].get("status", "unknown")
         out["scene_toml"] = f["scene/toml"].asstr()[()] if "scene/toml" in f else ""
         out["scene"] = _attrs(f["scene"]) if "scene" in f else {}
-        for grp in ("model", "series", "frames"):
+        for grp in ("model", "series", "frames", "events"):
             g = f.get(grp, {})
             n = min((g[k].shape[0] for k in g if grp != "model"), default=None)
             out[grp] = {k: (g[k][:n] if grp != "model" else g[k][()]) for k in g}
-            out["units"].update({k: g[k].attrs["units"] for k in g if "units" in g[k].attrs})
+            if grp != "events":  # event units are EVENT_UNITS
+                out["units"].update({k: g[k].attrs["units"] for k in g if "units" in g[k].attrs})
         out["summary"] = {}
         if "summary" in f:
             s = f["summary"]

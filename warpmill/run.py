@@ -42,6 +42,10 @@ class RunResult:
     steady: list = field(default_factory=list)
     """Per world: steady-state means and standard errors of the powers."""
     summary: dict = field(default_factory=dict)
+    events: np.ndarray | None = None
+    """Collision events (``run.events = true``): structured array, see kernels/events.py."""
+    t_rotation_start: float = 0.0
+    """Time the mill started turning [s] (after settling)."""
 
 
 class Probe:
@@ -129,6 +133,7 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
     frame_every = max(1, int(round(s0.time.frame_interval / dt)))
     total = settle_steps + rot_steps
     probe = Probe(sim)
+    events: list[np.ndarray] = []
     done = 0
     t_compute = time.perf_counter()
 
@@ -145,6 +150,11 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
                 row = probe.sample()
                 if writer is not None:
                     writer.append_series(row)
+                if sim.features.events:
+                    ev = sim.take_events()
+                    events.append(ev)
+                    if writer is not None:
+                        writer.append_events(ev)
             if writer is not None and (sim.step_index - phase_start) % frame_every == 0:
                 x, v, w = sim.state_numpy()
                 writer.append_frame(sim.time, sim.liner_angle(), x, v, w)
@@ -154,12 +164,25 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
     advance(settle_steps, 0)
     sim.set_omega(omega)
     probe.t_rot = sim.time
+    res_t_rot = sim.time
     probe.sample()  # close the settling interval; its row is start-up
     advance(rot_steps, sim.step_index)
+    if sim.time > probe.t_last + 0.5 * dt:  # close the last, partial interval
+        row = probe.sample()
+        if writer is not None:
+            writer.append_series(row)
     wall = time.perf_counter() - t_wall0
     compute = time.perf_counter() - t_compute
     series = probe.series()
-    res = RunResult(series=series)
+    res = RunResult(series=series, t_rotation_start=res_t_rot)
+    if sim.features.events:
+        # events still open at the end are closed now, so event totals balance the run's dissipation
+        last = sim.take_events(close_open=True)
+        events.append(last)
+        if writer is not None:
+            writer.append_events(last)
+        res.events = np.concatenate(events)
+
     n = sim.model.n_balls
     for w, s in enumerate(scenes):
         end = s.time.steady_end_rev if s.time.steady_end_rev is not None else s.time.revolutions
@@ -184,6 +207,8 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
         "wall_time_s": wall,
         "particle_steps_per_s": n * sim.step_index / compute if compute > 0 else 0.0,
         "neighbor_rebuilds": int(sim.n_rebuilds),
+        "liner_slot_overflows": int(sim.n_slot_overflows),
+        "events": int(len(res.events)) if res.events is not None else 0,
         "speed_rpm": s0.speed_rpm(),
         "percent_critical": s0.percent_critical(),
         "steady_revolutions": [s0.time.steady_start_rev,
