@@ -11,11 +11,12 @@ a bare word is a string, ``none`` unsets an optional field), ``--out run.h5``
 
 JSON summary keys (``--json``): n_balls, n_worlds, dimension, device, precision,
 threads, dt_s, steps, sim_time_s, wall_time_s, particle_steps_per_s,
-neighbor_rebuilds, liner_slot_overflows, events (collision events recorded; 0 unless
-run.events), speed_rpm, percent_critical, steady_revolutions [start, end],
+neighbor_rebuilds, liner_slot_overflows, events, speed_rpm, percent_critical,
+steady_revolutions [start, end],
 slice_thickness_m, mill_length_m, and for each route R in power_torque,
 power_balance, power_dissipation: R_W (whole mill length), R_W_stderr, R_W_per_m;
-plus out (the HDF5 path or null).  A value that is not finite (e.g. a standard
+plus out (the HDF5 path or null).  ``events`` counts the collision events recorded
+(0 unless run.events is true).  A value that is not finite (e.g. a standard
 error from fewer than two steady revolutions) is written as null; the HDF5
 /summary keeps it as NaN.
 
