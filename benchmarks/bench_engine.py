@@ -24,6 +24,12 @@ CASES = [
     ("3d reference (30 mm, 0.4 m)", ["domain.dimension=\"3d\""]),
     ("3d 15 mm balls", ["domain.dimension=\"3d\"", "media.diameter=0.015"]),
 ]
+BIG_CASES = [
+    ("3d 10 mm balls", ["domain.dimension=\"3d\"", "media.diameter=0.01"]),
+    ("3d 5 mm balls", ["domain.dimension=\"3d\"", "media.diameter=0.005"]),
+    ("3d 1.2 m mill, 20 mm balls", ["domain.dimension=\"3d\"", "mill.radius=0.6", "mill.length=1.2",
+                                    "media.diameter=0.02"]),
+]
 
 
 def time_case(sets, device, threads, steps):
@@ -52,10 +58,11 @@ def main():
     p.add_argument("--device", default="cpu")
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--out")
+    p.add_argument("--big", action="store_true", help="add large 3D mills (GPU sizes)")
     args = p.parse_args()
     rows = []
     thread_opts = (1, 2) if args.device == "cpu" else (1,)
-    for name, sets in CASES:
+    for name, sets in CASES + (BIG_CASES if args.big else []):
         for th in thread_opts:
             r = time_case(sets, args.device, th, args.steps)
             r["case"] = name

@@ -21,6 +21,7 @@ import warp as wp
 from .events import (KIND_BALL_BALL, KIND_BALL_ENDWALL, KIND_BALL_LIFTER, KIND_BALL_SHELL, Event,
                      EventState, make_event_funcs)
 from .features import Features
+from .integrate import make_integrator
 from .law import make_law
 
 SHELL_ID = 0
@@ -38,6 +39,7 @@ def make_contact_funcs(feat: Features):
     vec3 = feat.vec3
     ContactOut, contact_law = make_law(float_t, feat.friction, feat.clip_normal)
     closed_state, emit = make_event_funcs()
+    _integrate, predict = make_integrator(feat)
 
     @wp.func
     def min_image(d: vec3, period: float_t) -> vec3:
@@ -86,6 +88,11 @@ def make_contact_funcs(feat: Features):
         # Data in/out:
         nbr_hist: wp.array2d(dtype=vec3),
         acc: Accum,
+        # Verlet prediction:
+        f_prev: wp.array(dtype=vec3),
+        t_prev: wp.array(dtype=vec3),
+        inv_mass: wp.array(dtype=float_t),
+        inv_inertia: wp.array(dtype=float_t),
         # Events:
         w: int,
         t_now: wp.float64,
@@ -109,7 +116,9 @@ def make_contact_funcs(feat: Features):
                 overlap = rsum - dist
                 arm_i = -n * (ri - half * overlap)
                 arm_j = n * (rj - half * overlap)
-                v_rel = vi + wp.cross(wi, arm_i) - (v_in[j] + wp.cross(w_in[j], arm_j))
+                vj = predict(v_in[j], f_prev[j], inv_mass[j], dt)
+                wj = predict(w_in[j], t_prev[j], inv_inertia[j], dt)
+                v_rel = vi + wp.cross(wi, arm_i) - (vj + wp.cross(wj, arm_j))
                 mj = mass[j]
                 m_eff = mi * mj / (mi + mj)
                 out = contact_law(n, overlap, v_rel, nbr_hist[i, k], m_eff, k_n, k_s, zeta, mu, clip, dt)

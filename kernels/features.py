@@ -26,6 +26,8 @@ class Features:
     """Flat end walls at z = 0 and z = L (full 3D mill)."""
     periodic: bool = False
     """Periodic along z with period T (slab)."""
+    integrator: str = "verlet"
+    """"symplectic_euler" or "verlet" (velocity Verlet with predicted contact velocities)."""
     events: bool = False
     """Log every collision event (first touch to separation) for impact energy spectra."""
 
@@ -47,4 +49,6 @@ class Features:
         for name in ("friction", "clip_normal", "shell", "segments", "endwalls", "periodic", "events"):
             if getattr(self, name):
                 parts.append(name)
+        if self.integrator != "verlet":
+            parts.append(self.integrator)
         return "-".join(parts)

@@ -1,7 +1,13 @@
 """Time integration of translation and rotation.
 
 Symplectic (semi-implicit) Euler, first order, symplectic for the conservative
-part: v += F/m dt, x += v dt, omega += T/I dt.  Spheres need no orientation: spin
+part: v += F/m dt, x += v dt, omega += T/I dt.  Its stored velocity lags the
+positions by half a step, and the dashpots see that lagged velocity.
+
+"verlet": velocity Verlet (the same kick-drift update of positions, second
+order for conservative forces) with the velocity-dependent contact forces
+evaluated at the predicted on-step velocity v_n = v_{n-1/2} + a_{n-1} dt/2 (and
+likewise for spins), which removes the half-step lag of the dashpots.  Spheres need no orientation: spin
 enters only through contact-point velocities.  In 2D the z translation and the
 x/y spins are held at zero (planar discs, I = m r^2 / 2).  In a slab the z
 coordinate is wrapped into [0, T).
@@ -38,4 +44,11 @@ def make_integrator(feat: Features):
             x_new = vec3(x_new[0], x_new[1], z)
         return x_new, v_new, w_new
 
-    return integrate
+    @wp.func
+    def predict(v: vec3, f_prev: vec3, inv: float_t, dt: float_t) -> vec3:
+        """On-step velocity for the contact law (verlet); the stored velocity otherwise."""
+        if wp.static(feat.integrator == "verlet"):
+            return v + f_prev * (inv * float_t(0.5) * dt)
+        return v
+
+    return integrate, predict

@@ -23,7 +23,7 @@ def make_step_kernel(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     f = make_contact_funcs(feat)
-    integrate = make_integrator(feat)
+    integrate, predict = make_integrator(feat)
 
     @wp.kernel(module="unique")
     def step(
@@ -54,6 +54,8 @@ def make_step_kernel(feat: Features):
         x_in: wp.array(dtype=vec3),
         v_in: wp.array(dtype=vec3),
         w_in: wp.array(dtype=vec3),
+        f_in: wp.array(dtype=vec3),
+        t_in: wp.array(dtype=vec3),
         nbr: wp.array2d(dtype=int),
         nbr_count: wp.array(dtype=int),
         x_build: wp.array(dtype=vec3),
@@ -94,17 +96,20 @@ def make_step_kernel(feat: Features):
         t_now = wp.float64(dt) * wp.float64(step_index)
         omega = float_t(omega64)
 
+        # contact velocities: on-step prediction (verlet) or the stored ones
+        vc = predict(vi, f_in[i], inv_mass[i], dt)
+        wc = predict(wi, t_in[i], inv_inertia[i], dt)
         acc = f.new_accum(gravity * mi)
         bb = w * 2 + PAIR_BALL_BALL
         acc = f.ball_ball(
-            i, xi, vi, wi, ri, mi, period, mat[bb, 0], mat[bb, 1], mat[bb, 2], mat[bb, 3], mat[bb, 4], dt,
+            i, xi, vc, wc, ri, mi, period, mat[bb, 0], mat[bb, 1], mat[bb, 2], mat[bb, 3], mat[bb, 4], dt,
             radius, mass, x_in, v_in, w_in, nbr, nbr_count, nbr_hist, acc,
-            w, t_now, ev_nbr, ev_buf, ev_count, flag_slot,
+            f_in, t_in, inv_mass, inv_inertia, w, t_now, ev_nbr, ev_buf, ev_count, flag_slot,
         )
         if wp.static(feat.shell or feat.segments or feat.endwalls):
             bl = w * 2 + PAIR_BALL_LINER
             acc = f.ball_liner(
-                i, w, xi, vi, wi, ri, mi, theta, omega, mat[bl, 0], mat[bl, 1], mat[bl, 2], mat[bl, 3], mat[bl, 4], dt,
+                i, w, xi, vc, wc, ri, mi, theta, omega, mat[bl, 0], mat[bl, 1], mat[bl, 2], mat[bl, 3], mat[bl, 4], dt,
                 world_shell_r, world_inner_r, world_length, seg_a, seg_b, seg_start, pts, pt_start,
                 wall_id, wall_hist, overflow, flag_slot, acc, t_now, ev_wall, ev_buf, ev_count,
             )

@@ -31,10 +31,11 @@ def _impact(sim, i_ball, axis, n_max=20000):
     return v_before, sim.state_numpy()[1][i_ball] @ axis, in_contact
 
 
-@pytest.mark.parametrize("dim", ["2d", "3d"])
+@pytest.mark.parametrize("dim,integrator", [("2d", "verlet"), ("3d", "verlet"), ("2d", "symplectic_euler")])
 @pytest.mark.parametrize("e", [0.1, 0.4, 0.9])
-def test_head_on_ball_ball(dim, e):
+def test_head_on_ball_ball(dim, integrator, e):
     s = scene(dim, **{"mill.gravity": 0.0, "liner.kind": "plain", "materials.ball_ball.restitution": e,
+                      "time.integrator": integrator,
                       "materials.ball_ball.friction": 0.0, "materials.ball_liner.friction": 0.0,
                       "time.steps_per_contact": 1000.0})
     z = 0.2 if dim == "3d" else 0.0

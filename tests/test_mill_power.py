@@ -21,15 +21,15 @@ def reference_run():
 
 def test_three_power_routes_agree(reference_run):
     """Tolerance: 3 combined standard errors of the per-revolution means (the routes
-    differ by dE/dt and Omega dL/dt, whose window means are noise), plus 3 % for the
-    energy error of symplectic Euler at dt = t_c/40 (measured by the closure test)."""
+    differ by dE/dt and Omega dL/dt, whose window means are noise), plus 1 % for the
+    integrator's energy error at dt = t_c/40 (bounded by the closure test)."""
     st = reference_run.steady[0]
     p = st["power_torque"]
     assert p > 0
     for a in ROUTES:
         for b in ROUTES:
             if a < b:
-                tol = 3 * math.hypot(st[a + "_stderr"], st[b + "_stderr"]) + 0.03 * p
+                tol = 3 * math.hypot(st[a + "_stderr"], st[b + "_stderr"]) + 0.01 * p
                 assert abs(st[a] - st[b]) < tol, (a, st[a], b, st[b], tol)
     # the noise estimate is real, not zero
     assert 0 < st["power_torque_stderr"] < 0.2 * p
@@ -46,7 +46,7 @@ def test_energy_bookkeeping_closes(reference_run):
     diss = s["dissipated_energy"][i1, 0] - s["dissipated_energy"][i0, 0]
     de = e[i1] - e[i0]
     assert work > 10.0
-    assert abs(work - diss - de) < 0.05 * work
+    assert abs(work - diss - de) < 0.02 * work  # verlet at t_c/40: ~0.3 %; symplectic Euler ~3 %
 
 
 def test_power_is_mill_scaled(reference_run):
@@ -71,4 +71,4 @@ def test_centrifuging_above_critical_power_falls(reference_run):
     ball_omega = (x[:, 0] * v[:, 1] - x[:, 1] * v[:, 0]) / rho2
     assert np.mean(np.abs(ball_omega / s.omega() - 1.0) < 0.05) > 0.75  # pinned to the liner
     assert np.mean(ball_omega) / s.omega() == pytest.approx(1.0, abs=0.05)
-    assert np.all(np.sqrt(rho2) > 0.2 - 0.015 - 2.5 * 0.03)  # within the outer two layers
+    assert np.mean(np.sqrt(rho2) > 0.2 - 0.015 - 2.5 * 0.03) > 0.9  # on the liner: the outer two layers

@@ -255,6 +255,85 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    """``warpmill sweep [scene.toml | sweep.toml] --grid KEY=VALUES ... [--seeds K]``: run a grid
+    of scenes on Dask (see warpmill.sweep), one HDF5 file per run under ``--outdir``/runs and
+    an index ``--outdir``/index.csv.  Exit status: 0 all runs complete, 1 some runs failed
+    (listed in the summary and the index), 2 user error (nothing written), 130 interrupted
+    (finished runs are kept; run the same command again to resume)."""
+    from . import sweep
+
+    base, grid, opts = None, {}, {}
+    if args.file:
+        if os.path.isdir(args.file):
+            raise UserError(f"{args.file}: is a directory, not a scene or sweep file")
+        if sweep.is_sweep_file(args.file):
+            base, grid, opts = sweep.load_sweep_file(args.file)
+        else:
+            base = Scene.from_toml(args.file)
+    base = base or default_scene()
+    if args.set:
+        base = base.with_overrides(args.set)
+    if args.device:
+        base = base.with_overrides([f"run.device={json.dumps(args.device)}"])
+    for item in args.grid:
+        key, values = sweep.parse_grid_arg(item)
+        grid[key] = values
+    seeds = args.seeds if args.seeds is not None else opts.get("seeds")
+    batch = args.batch if args.batch is not None else opts.get("batch", 16)
+    retries = args.retries if args.retries is not None else opts.get("retries", 2)
+    for name, v, lo in (("--batch", batch, 1), ("--retries", retries, 0), ("--workers", args.workers, 1)):
+        if v is not None and v < lo:
+            raise UserError(f"{name} {v}: must be an integer >= {lo}")
+    scenes = sweep.expand_grid(base, grid, seeds)
+    keys = [k for k in grid if k != "run.seed"]
+    if args.dry_run:
+        points = sweep.prepare(scenes, args.outdir)
+        todo = [p for p in points if not sweep.is_complete(p.path)]
+        n_workers = args.workers or os.cpu_count() or 1
+        batches = sweep.plan_batches(todo, batch, n_workers)
+        print(sweep.format_grid(points, keys, batches))
+        print(f"\n{len(points)} runs: {len(points) - len(todo)} already complete, {len(todo)} to run in "
+              f"{len(batches)} batch(es) (at most {batch} worlds, {n_workers} workers); dry run, nothing written")
+        return 0
+    try:
+        res = sweep.run_sweep(scenes, args.outdir, scheduler=args.scheduler, workers=args.workers, batch=batch,
+                              retries=retries, progress=not args.no_progress, keys=keys)
+    except sweep.SweepError as e:
+        raise UserError(str(e)) from None
+    print(sweep.format_summary(res), file=sys.stderr)
+    return 1 if res.failed else 0
+
+
+def _add_sweep_parser(sub) -> None:
+    s = sub.add_parser(
+        "sweep", help="run a grid of scenes on Dask (local cluster or --scheduler)",
+        description="Run a grid of scenes: the base scene (a scene file, or the reference mill) times the "
+                    "--grid axes times --seeds, on a Dask LocalCluster or an existing cluster. Each run gets "
+                    "<outdir>/runs/<id>.h5 (id = hash of its scene) and a row of <outdir>/index.csv; running "
+                    "the same sweep again skips the finished runs and retries the rest.",
+        epilog="examples: warpmill sweep --grid mill.speed_percent_critical=10:100:10 --grid liner.profile=45,75,90 "
+               "--seeds 3 --outdir speeds;  warpmill sweep study.toml --dry-run.  "
+               "exit status: 0 all complete, 1 some runs failed, 2 user error, 130 interrupted")
+    s.add_argument("file", nargs="?", help="scene TOML (the base scene) or sweep TOML ([base] and [grid] tables)")
+    s.add_argument("--grid", action="append", default=[], metavar="KEY=VALUES",
+                   help="an axis: start:stop:step (inclusive) or a comma list, e.g. "
+                        "mill.speed_percent_critical=10:100:10, liner.profile=45,75,90 (repeatable)")
+    s.add_argument("--seeds", type=int, metavar="K", help="K seeds per grid point: run.seed = 0..K-1")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a field of the base scene (repeatable)")
+    s.add_argument("--device", help="cpu, cuda or cuda:N (run.device of the base scene; cuda: one worker per GPU)")
+    s.add_argument("--outdir", default="sweep", help="output folder (default: sweep)")
+    s.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="use this Dask scheduler (default: a LocalCluster)")
+    s.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the number of cores; "
+                                               "one per GPU for cuda)")
+    s.add_argument("--batch", type=int, help="most worlds run together as one batch (default 16)")
+    s.add_argument("--retries", type=int, help="extra attempts of a failed run (default 2)")
+    s.add_argument("--dry-run", action="store_true", help="list the grid and the batches, run nothing")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_sweep)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="warpmill", description="DEM engine for tumbling ball mills")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -270,6 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--device", help="cpu, cuda or cuda:N (overrides run.device)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
+    _add_sweep_parser(sub)
     return p
 
 

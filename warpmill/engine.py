@@ -116,8 +116,9 @@ class Simulation:
         self.v = [arr(v0, v3), wp.zeros(n, dtype=v3, device=dev)]
         self.w = [arr(w0, v3), wp.zeros(n, dtype=v3, device=dev)]
         self.cur = 0
-        self.force = wp.zeros(n, dtype=v3, device=dev)
-        self.torque = wp.zeros(n, dtype=v3, device=dev)
+        # forces and torques of the last step (double-buffered: verlet reads the previous ones)
+        self.f = [wp.zeros(n, dtype=v3, device=dev) for _ in range(2)]
+        self.t = [wp.zeros(n, dtype=v3, device=dev) for _ in range(2)]
         self.elastic = wp.zeros(n, dtype=ft, device=dev)
         self.acc_torque = wp.zeros(n, dtype=wp.float64, device=dev)
         self.acc_diss_n = wp.zeros(n, dtype=wp.float64, device=dev)
@@ -157,6 +158,16 @@ class Simulation:
         self._move_np = self.move_flag.numpy() if self.device.is_cpu else None
         self._overflow_np = self.overflow.numpy() if self.device.is_cpu else None
         self.build_neighbors()
+
+    @property
+    def force(self):
+        """Total force on each ball in the last step [N] (contacts and gravity)."""
+        return self.f[self.cur]
+
+    @property
+    def torque(self):
+        """Contact torque on each ball in the last step [N m]."""
+        return self.t[self.cur]
 
     # ------------------------------------------------------------------ events
     def _closed_events(self, shape):
@@ -333,10 +344,11 @@ class Simulation:
                 self.world_omega, self.world_theta0, self.world_shell_r, self.world_inner_r,
                 self.world_length, self.mat, self.seg_a, self.seg_b, self.seg_start, self.pts,
                 self.pt_start,
-                self.x[a], self.v[a], self.w[a], self.nbr[lst], self.nbr_count[lst], self.x_build,
+                self.x[a], self.v[a], self.w[a], self.f[a], self.t[a], self.nbr[lst], self.nbr_count[lst],
+                self.x_build,
                 self.nbr_hist[lst], self.wall_id, self.wall_hist, self.acc_torque, self.acc_diss_n,
                 self.acc_diss_t, self.ev_nbr[lst], self.ev_wall, self.ev_buf, self.ev_count,
-                self.x[b], self.v[b], self.w[b], self.force, self.torque, self.elastic,
+                self.x[b], self.v[b], self.w[b], self.f[b], self.t[b], self.elastic,
                 self.move_flag, self.overflow])
             self._launches[key] = cmd
         cmd.set_param_at_index(2, self.step_index)

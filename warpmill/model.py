@@ -80,6 +80,8 @@ def _features(scenes: list[Scene], liners: list[LinerGeometry]) -> Features:
             raise SceneError("domain.dimension: all worlds of a batch must share the dimension")
         if s.run.precision != s0.run.precision:
             raise SceneError("run.precision: all worlds of a batch must share the precision")
+        if s.time.integrator != s0.time.integrator:
+            raise SceneError("time.integrator: all worlds of a batch must share the integrator")
     friction = any(
         (m.friction > 0 and m.ks > 0) for s in scenes for m in (s.materials.ball_ball, s.materials.ball_liner)
     )
@@ -94,6 +96,7 @@ def _features(scenes: list[Scene], liners: list[LinerGeometry]) -> Features:
         endwalls=dim == "3d",
         periodic=dim == "slab",
         events=any(s.run.events for s in scenes),
+        integrator=s0.time.integrator,
     )
 
 

@@ -139,7 +139,9 @@ class Time:
     """settle [0, 100] s before the drive starts; revolutions (0, 1e4]; dt [s] (None = automatic
     t_c / steps_per_contact, steps_per_contact [10, 1e4]; a given dt must be <= t_c / 10);
     steady state from steady_start_rev to steady_end_rev (None = revolutions), 0 <= start < end;
-    sample_interval (0, 1e3] s of the time series; frame_interval (0, 1e3] s of saved frames."""
+    sample_interval (0, 1e3] s of the time series; frame_interval (0, 1e3] s of saved frames;
+    integrator "verlet" (default: velocity Verlet with on-step contact velocities) |
+    "symplectic_euler" (first order; see kernels/integrate.py)."""
 
     settle: float = 0.5
     revolutions: float = 5.0
@@ -149,6 +151,7 @@ class Time:
     steady_end_rev: float | None = None
     sample_interval: float = 0.002
     frame_interval: float = 0.02
+    integrator: str = "verlet"
 
 
 @dataclass
@@ -259,7 +262,8 @@ _SCHEMA = {
     "time": {"settle": _num(0, 100, unit="s"), "revolutions": _num(0, 1e4, "(]"),
              "dt": _num(0, 1, "(]", "s", optional=True), "steps_per_contact": _num(10, 1e4),
              "steady_start_rev": _num(0, 1e4), "steady_end_rev": _num(0, 1e4, "(]", optional=True),
-             "sample_interval": _num(0, 1e3, "(]", "s"), "frame_interval": _num(0, 1e3, "(]", "s")},
+             "sample_interval": _num(0, 1e3, "(]", "s"), "frame_interval": _num(0, 1e3, "(]", "s"),
+             "integrator": _choice("verlet", "symplectic_euler")},
     "run": {"device": _Rule("device"), "precision": _choice("float32", "float64"),
             "seed": _int(0, 2**63 - 1), "threads": _int(0, 2), "events": _Rule("bool")},
 }
