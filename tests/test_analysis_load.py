@@ -189,6 +189,28 @@ def test_corotating_ring_is_all_centrifuging():
     t, x, v = ring()
     reg = L.regime_fractions(x, v, RB, R, W, "cw", time=t)
     assert reg["centrifuging"] == 1.0 and reg["cataracting"] == 0.0
+    # the same ring seen for less than a revolution: going round cannot be established
+    short = t < 0.9 * 2 * math.pi / W
+    reg = L.regime_fractions(x[short], v[short], RB, R, W, "cw", time=t[short])
+    assert reg["centrifuging"] == 0.0 and reg["en_masse"] == 1.0
+    # inner layers ride on the outer one and rattle: they go round all the same
+    t, x2, v2 = ring(n_balls=40, revs=1.25)
+    x2 *= (RC - 2 * D) / RC
+    v2 *= (RC - 2 * D) / RC * (1 + 0.3 * np.sin(np.arange(len(t)))[:, None, None])  # +-30 % speed jitter
+    reg = L.regime_fractions(np.concatenate([x, x2], 1), np.concatenate([v, v2], 1), RB, R, W, "cw", time=t)
+    assert reg["centrifuging"] == 1.0
+
+
+def test_circulating_ball_is_not_centrifuging():
+    # once round the axis per revolution, but on a circle off the axis (radius 0.1 m about
+    # (0.05, 0)): its distance from the axis swings by 0.1 m >> d, like a ball that is carried
+    # up and cataracts over the axis
+    t = np.arange(0.0, 2.5 * 2 * math.pi / W, 0.02)
+    a = -W * t
+    x = np.stack([0.05 + 0.1 * np.cos(a), 0.1 * np.sin(a)], -1)[:, None, :]
+    v = np.stack([-0.1 * W * np.sin(a) * -1, 0.1 * W * np.cos(a) * -1], -1)[:, None, :]
+    reg = L.regime_fractions(to3(x), to3(v), RB, R, W, "cw", time=t)
+    assert reg["centrifuging"] == 0.0
     st = L.shoulder_toe(x, v, RB, R, None, W, "cw", time=t)
     assert math.isnan(st["shoulder_deg"]) and math.isnan(st["toe_deg"])  # no edge on a full ring
 
@@ -196,7 +218,9 @@ def test_corotating_ring_is_all_centrifuging():
 def test_half_revolution_on_the_liner_is_not_centrifuging():
     t, x, v = ring(n_balls=10, revs=1.25)
     half = t > 0.5 * 2 * math.pi / W
-    v[half] = 0.0  # the balls stop (e.g. slid off) after half a revolution
+    last = np.flatnonzero(~half)[-1]
+    x[half] = x[last]  # the balls stop (e.g. slid off) after half a revolution
+    v[half] = 0.0
     reg = L.regime_fractions(x, v, RB, R, W, "cw", time=t)
     assert reg["centrifuging"] == 0.0
     assert reg["en_masse"] == pytest.approx((~half).mean())  # with the liner, off it afterwards

@@ -267,7 +267,7 @@ BAD = [
     ("materials.ball_ball.friction", -0.1), ("materials.ball_ball.friction", float("nan")),
     ("materials.ball_liner.kn", 0.0), ("materials.ball_liner.ks", 2e12),
     ("materials.ball_liner.restitution", -0.5), ("materials.ball_liner.friction", -1.0),
-    ("run.events", "yes"), ("time.integrator", "rk4"), ("materials.ball_ball.clip_normal", 1), ("materials.ball_liner.clip_normal", "yes"),
+    ("run.events", "yes"), ("time.integrator", "rk4"), ("time.force_dt", 3), ("materials.ball_ball.clip_normal", 1), ("materials.ball_liner.clip_normal", "yes"),
     ("domain.dimension", "4d"), ("domain.slab_thickness", -1.0),
     ("time.settle", -1.0), ("time.settle", 101.0), ("time.revolutions", 0.0), ("time.dt", 0.0),
     ("time.dt", 1e-3), ("time.steps_per_contact", 5.0), ("time.steady_start_rev", -1.0),

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 import os
+import queue
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -369,9 +371,14 @@ def png_pattern(path: str) -> str:
 
 
 class VideoWriter:
-    """Writes (H, W, 3) uint8 frames to an MP4 (H.264 through imageio-ffmpeg), a GIF or PNG files."""
+    """Writes (H, W, 3) uint8 frames to an MP4 (H.264 through imageio-ffmpeg), a GIF or PNG files.
 
-    def __init__(self, path: str, width: int, height: int, fps: float, crf: int = 20, preset: str = "veryfast"):
+    The MP4 default (x264 superfast, diamond motion search, no sub-pixel refinement, no B-frames,
+    CRF 20) encodes 1280x720 at ~150 fps on 2 cores, about 3x "veryfast", for files ~2x larger:
+    the pictures are flat colours, so the cheap motion search costs little quality."""
+
+    def __init__(self, path: str, width: int, height: int, fps: float, crf: int = 20, preset: str = "superfast",
+                 x264_params: str = "me=dia:subme=0:bframes=0"):
         self.path, self.kind, self.fps, self.n = str(path), video_kind(path), float(fps), 0
         self.size = (int(width), int(height))
         self._gif: list = []
@@ -383,8 +390,14 @@ class VideoWriter:
             self._gen = imageio_ffmpeg.write_frames(
                 self.path, self.size, fps=self.fps, codec="libx264", pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
                 quality=None, macro_block_size=1, ffmpeg_log_level="error",
-                output_params=["-preset", preset, "-crf", str(crf), "-movflags", "+faststart"])
+                output_params=["-preset", preset, "-crf", str(crf), "-movflags", "+faststart",
+                               *(["-x264-params", x264_params] if x264_params else [])])
             self._gen.send(None)
+            # a thread feeds ffmpeg's pipe, so the next frame is drawn while this one is written
+            self._q: queue.Queue = queue.Queue(maxsize=4)
+            self._err: list = []
+            self._feeder = threading.Thread(target=self._feed, name="warpmill-ffmpeg", daemon=True)
+            self._feeder.start()
         elif self.kind == "png":
             self.pattern = png_pattern(self.path)
             os.makedirs(os.path.dirname(os.path.abspath(self.pattern)), exist_ok=True)
@@ -393,16 +406,33 @@ class VideoWriter:
         if image.shape[:2] != (self.size[1], self.size[0]):
             raise ValueError(f"frame of shape {image.shape}: want ({self.size[1]}, {self.size[0]}, 3)")
         if self.kind == "mp4":
-            self._gen.send(np.ascontiguousarray(image))
+            if self._err:
+                raise self._err[0]
+            self._q.put(np.ascontiguousarray(image))
         elif self.kind == "png":
             Image.fromarray(image).save(self.pattern % self.n, compress_level=1)
         else:
             self._gif.append(Image.fromarray(image).quantize(colors=255, method=Image.Quantize.MEDIANCUT))
         self.n += 1
 
+    def _feed(self):
+        while True:
+            img = self._q.get()
+            if img is None:
+                return
+            try:
+                if not self._err:
+                    self._gen.send(img)
+            except BaseException as e:  # reported by the next write() or close()
+                self._err.append(e)
+
     def close(self):
         if self.kind == "mp4":
+            self._q.put(None)
+            self._feeder.join()
             self._gen.close()
+            if self._err:
+                raise self._err[0]
         elif self.kind == "gif" and self._gif:
             self._gif[0].save(self.path, save_all=True, append_images=self._gif[1:], loop=0,
                               duration=round(1000.0 / self.fps), optimize=False)

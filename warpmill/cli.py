@@ -37,6 +37,7 @@ import sys
 
 import numpy as np
 
+from .guards import InstabilityError
 from .scene import Scene, SceneError, default_scene
 
 ROUTES = (("power_torque", "torque route"), ("power_balance", "balance route"),
@@ -231,13 +232,17 @@ def cmd_run(args) -> int:
                 bar.close()
                 bar = None
             kept = ""
+            status = "unstable" if isinstance(e, InstabilityError) else "interrupted"
             if writer is not None:
-                writer.close(status="interrupted")
-                kept = (f"; {args.out} closed with status 'interrupted' "
+                writer.close(status=status)
+                kept = (f"; {args.out} closed with status '{status}' "
                         f"({writer.n_series} samples, {writer.n_frames} frames kept)")
             if isinstance(e, KeyboardInterrupt):
                 print(f"\nwarpmill: interrupted{kept}", file=sys.stderr)
                 return 130
+            if isinstance(e, InstabilityError):
+                print(f"warpmill: stopped, unstable: {e}{kept}", file=sys.stderr)
+                return 3
             if kept:
                 print(f"warpmill: the run failed{kept}", file=sys.stderr)
             raise
@@ -339,7 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     r = sub.add_parser("run", help="run one mill (default: the embedded reference mill)",
                        description="Run one mill and print a summary (the reference mill without a scene file).",
-                       epilog="exit status: 0 done, 2 user error (bad scene/option, --out exists), 130 interrupted")
+                       epilog="exit status: 0 done, 2 user error (bad scene/option, --out exists), "
+                              "3 stopped unstable (a guard tripped), 130 interrupted")
     r.add_argument("scene", nargs="?", help="scene TOML file (default: the reference mill)")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene field, e.g. --set mill.speed_percent_critical=80 (repeatable)")

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import guards
 from .engine import Simulation
 from .scene import Scene
 
@@ -150,6 +151,7 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
                 row = probe.sample()
                 if writer is not None:
                     writer.append_series(row)
+                guards.check(sim)  # raises InstabilityError with the cause and the step to use
                 if sim.features.events:
                     ev = sim.take_events()
                     events.append(ev)

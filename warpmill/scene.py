@@ -141,7 +141,8 @@ class Time:
     steady state from steady_start_rev to steady_end_rev (None = revolutions), 0 <= start < end;
     sample_interval (0, 1e3] s of the time series; frame_interval (0, 1e3] s of saved frames;
     integrator "verlet" (default: velocity Verlet with on-step contact velocities) |
-    "symplectic_euler" (first order; see kernels/integrate.py)."""
+    "symplectic_euler" (first order; see kernels/integrate.py); force_dt: run a dt above t_c/10
+    anyway, watched by the energy and speed guards (warpmill/guards.py)."""
 
     settle: float = 0.5
     revolutions: float = 5.0
@@ -152,6 +153,7 @@ class Time:
     sample_interval: float = 0.002
     frame_interval: float = 0.02
     integrator: str = "verlet"
+    force_dt: bool = False
 
 
 @dataclass
@@ -263,7 +265,7 @@ _SCHEMA = {
              "dt": _num(0, 1, "(]", "s", optional=True), "steps_per_contact": _num(10, 1e4),
              "steady_start_rev": _num(0, 1e4), "steady_end_rev": _num(0, 1e4, "(]", optional=True),
              "sample_interval": _num(0, 1e3, "(]", "s"), "frame_interval": _num(0, 1e3, "(]", "s"),
-             "integrator": _choice("verlet", "symplectic_euler")},
+             "integrator": _choice("verlet", "symplectic_euler"), "force_dt": _Rule("bool")},
     "run": {"device": _Rule("device"), "precision": _choice("float32", "float64"),
             "seed": _int(0, 2**63 - 1), "threads": _int(0, 2), "events": _Rule("bool")},
 }
@@ -416,10 +418,10 @@ class Scene:
                              f"need 0 <= start < end <= time.revolutions = {tm.revolutions!r}")
         if tm.dt is not None:
             tc = self.contact_time()
-            if tm.dt > tc / 10.0:
+            if tm.dt > tc / 10.0 and not tm.force_dt:
                 raise SceneError(f"time.dt = {tm.dt!r}: too large; the shortest contact lasts t_c = {tc:.4g} s, "
                                  f"the largest allowed step is t_c/10 = {tc / 10.0:.4g} s (leave time.dt unset for "
-                                 f"t_c/steps_per_contact)")
+                                 f"t_c/steps_per_contact, or set time.force_dt = true to run it watched)")
         return self
 
     # ---- dict / TOML

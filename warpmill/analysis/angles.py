@@ -190,21 +190,36 @@ def flight_frames(intervals: np.ndarray, n_frames: int) -> np.ndarray:
     return out
 
 
-def run_durations(flag: np.ndarray, time) -> tuple[np.ndarray, np.ndarray]:
-    """For a bool (F, N) array: per element, the time span t_last - t_first of the run of
-    consecutive True frames it belongs to (0 outside runs), and whether that run spans all frames."""
-    f_, n = flag.shape
+def goes_round(phi_deg, rho, time, omega: float, rate_tol: float = 0.05, rho_tol: float = np.inf) -> np.ndarray:
+    """Balls going round with the mill: bool (F, N).
+
+    Windows of one revolution, frames [s, s + m] with m = round(T / dt) (T = 2 pi/omega, dt the
+    median frame interval; no ball is flagged when the frames span less than a revolution). Ball i goes round in a window
+    when its angle advances with the liner, travel / (omega (t_{s+m} - t_s)) >= 1 - rate_tol
+    (travel unwrapped along the frames in the liner's sense; phi_deg rotation-sense angles of
+    the cw-equivalent frame, where the liner moves to decreasing phi; frames must be closer than
+    half a turn apart), at a steady distance from the axis, max rho - min rho <= rho_tol.
+    A frame is flagged when some such window holds it.
+    """
     t = np.asarray(time, float)
-    pad = np.zeros((n, 1), np.int8)
-    d = np.diff(np.concatenate([pad, flag.T.astype(np.int8), pad], axis=1), axis=1)
-    sb, sf = np.nonzero(d == 1)
-    eb, ef = np.nonzero(d == -1)  # same ball order; run = frames [sf, ef)
-    lengths = ef - sf
-    dur = np.zeros((n, f_))
-    whole = np.zeros((n, f_), dtype=bool)
-    if len(lengths):
-        rep = np.repeat(np.arange(len(lengths)), lengths)
-        frames = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths) + sf[rep]
-        dur[sb[rep], frames] = (t[ef - 1] - t[sf])[rep]
-        whole[sb[rep], frames] = (lengths == f_)[rep]
-    return dur.T, whole.T
+    rho = np.asarray(rho, float)
+    f_ = len(t)
+    out = np.zeros(rho.shape, bool)
+    if f_ < 2 or not omega > 0:
+        return out
+    travel = -np.unwrap(np.radians(np.asarray(phi_deg, float)), axis=0)  # along the liner's motion
+    dt = float(np.median(np.diff(t)))
+    m = max(1, int(round(2.0 * np.pi / omega / dt)))
+    if m > f_ - 1:  # less than a revolution of frames: nobody can be seen to go round
+        return out
+    nw = f_ - m  # windows [s, s+m], s = 0 .. nw-1
+    rate = (travel[m:] - travel[:nw]) / (omega * (t[m:] - t[:nw]))[:, None]
+    lo, hi = rho[:nw].copy(), rho[:nw].copy()
+    for j in range(1, m + 1):  # running min/max over each window, O(F N) memory
+        np.minimum(lo, rho[j:j + nw], out=lo)
+        np.maximum(hi, rho[j:j + nw], out=hi)
+    ok = (rate >= 1.0 - rate_tol) & (hi - lo <= rho_tol)
+    mark = np.zeros((f_ + 1,) + rho.shape[1:], np.int64)
+    mark[:nw] += ok
+    mark[m + 1:m + 1 + nw] -= ok
+    return np.cumsum(mark, axis=0)[:f_] > 0

@@ -294,8 +294,8 @@ def dynamic_angle_of_repose(positions, radii, mill_radius, toe_deg, shoulder_deg
         frames is dropped). A least-squares line y = m x + b (cw-equivalent frame) through the
         column points gives alpha_surface = atan(-m); a constant offset of the heights (the top
         centre sits a fraction of d below the envelope) does not change the slope.
-    ``toe_deg``/``shoulder_deg``: study convention (as from ``shoulder_toe``); NaN gives a NaN chord
-    and columns over the middle third of the charge's x-range (5th-95th percentile).
+    ``toe_deg``/``shoulder_deg``: study convention (as from ``shoulder_toe``); a NaN one (e.g. a
+    centrifuging charge) makes both angles NaN.
     ``exclude``: bool (F, N) of ball-frames to leave out (e.g. cataracting balls).
     Spread ``surface_std_deg`` over revolutions (groups of ``revolution``); NaN without it.
     """
@@ -308,10 +308,7 @@ def dynamic_angle_of_repose(positions, radii, mill_radius, toe_deg, shoulder_deg
     xt, yt = A.point(pt, mill_radius)
     xs, ys = A.point(ps, mill_radius)
     out = {"direction": direction, "chord_deg": float(np.degrees(np.arctan2(ys - yt, xt - xs)))}
-    if np.isfinite(xt) and np.isfinite(xs):
-        a, b = sorted((xt, xs))
-    else:
-        a, b = np.percentile(xc[..., 0][keep], [5, 95]) if keep.any() else (0.0, 0.0)
+    a, b = sorted((xt, xs)) if np.isfinite(xt) and np.isfinite(xs) else (0.0, 0.0)  # no chord: NaN
     lo, hi = a + (b - a) / 3.0, b - (b - a) / 3.0
     sgn = A.sense(direction)
 
@@ -339,14 +336,17 @@ def dynamic_angle_of_repose(positions, radii, mill_radius, toe_deg, shoulder_deg
 
 # ---------------------------------------------------------------------------- 5. regimes
 def regime_fractions(positions, velocities, radii, mill_radius, omega, direction="cw", *, time,
-                     inner_radius=None, band=1.5, corotate_tol=0.05, bound_fraction=0.5, gravity=9.81,
-                     acc_tol=0.2) -> dict:
-    """Fractions of the charge (over balls and frames) in each motion regime, by priority:
+                     corotate_tol=0.05, bound_fraction=0.5, gravity=9.81, acc_tol=0.2) -> dict:
+    """Fractions of the charge (over balls and frames) in each motion regime, by priority
+    (``radii`` and ``mill_radius`` are taken for a signature like the other functions'):
 
-    * centrifuging: in the annulus (rho >= R_in - band d) and co-rotating with the liner within
-      ``corotate_tol`` (|v_t / (|omega| rho) - 1| <= tol and |v_r| <= tol |omega| rho), without a
-      break for a whole revolution: the run of such frames spans >= T - dt_frame (T = 2 pi/|omega|),
-      or all frames when they span less than a revolution;
+    * centrifuging: goes round with the mill (``angles.goes_round``): over a whole revolution
+      (a window of one period holding the frame) its angle advances at least 1 - ``corotate_tol``
+      (95 %) as fast as the liner's while its distance from the axis stays within one diameter.
+      It needs no contact with the liner (inner layers of a centrifuged ring count) and rattling
+      within the ring does not matter; the en-masse charge turns with the mill only from the toe
+      to the shoulder, and a ball that circulates round the axis (cataracts over it) changes its
+      radius by far more than d. Needs frames over at least a revolution (else none centrifuges);
     * cataracting: in free flight (``angles.flight_frames``: mean acceleration g within
       ``acc_tol`` g over the intervals on both sides of the frame, so at least two frame intervals
       without any contact);
@@ -356,19 +356,12 @@ def regime_fractions(positions, velocities, radii, mill_radius, omega, direction
     Returns the four fractions, ``per_frame`` (F, 4) in the order of ``REGIMES`` and ``labels``
     (F, N) int8 codes (CASCADING 0, EN_MASSE 1, CATARACTING 2, CENTRIFUGING 3).
     """
-    st = _state(positions, velocities, radii, mill_radius, inner_radius, omega, direction, band, bound_fraction)
+    st = _state(positions, velocities, radii, mill_radius, None, omega, direction, bound_fraction=bound_fraction)
     f_, n = st["rho"].shape
     t = np.arange(f_, dtype=float) if time is None and f_ == 1 else np.asarray(time, float)
     if t.shape != (f_,):
         raise ValueError(f"time must have one value per frame ({f_})")
-    lin = st["w"] * st["rho"]
-    co = st["annulus"] & (lin > 0) & (np.abs(st["v_t"] - lin) <= corotate_tol * lin) & \
-        (np.abs(st["v_r"]) <= corotate_tol * lin)
-    dur, whole = A.run_durations(co, t)
-    dt_f = float(np.median(np.diff(t))) if f_ > 1 else 0.0
-    period = 2.0 * math.pi / st["w"] if st["w"] > 0 else math.inf
-    span = t[-1] - t[0]
-    centr = co & ((dur >= period - dt_f - 1e-12) | (whole & (span < period)))
+    centr = A.goes_round(st["phi"], st["rho"], t, st["w"], corotate_tol, st["d"])
     flight = A.flight_frames(A.flight_intervals(st["x"], st["v"], t, gravity, acc_tol), f_) if f_ > 1 \
         else np.zeros((f_, n), bool)
     lab = np.full((f_, n), CASCADING, np.int8)
@@ -452,7 +445,7 @@ def analyse_run(run_dict: dict, world: int = 0, start_rev: float = 2, end_rev: f
     x, v, ts, rs = pos[idx], vel[idx], t[idx], rev[idx]
     r_in = _inner_radius(scene, model, world, radius)
     g = float(_sget(scene, "mill.gravity", 9.81))
-    reg = regime_fractions(x, v, radii, radius, w, direction, time=ts, inner_radius=r_in, gravity=g)
+    reg = regime_fractions(x, v, radii, radius, w, direction, time=ts, gravity=g)
     st = shoulder_toe(x, v, radii, radius, r_in, w, direction, revolution=rs, time=ts, gravity=g)
     rep = dynamic_angle_of_repose(x, radii, radius, st["toe_deg"], st["shoulder_deg"], direction,
                                   exclude=reg["labels"] == CATARACTING, revolution=rs)
