@@ -306,6 +306,10 @@ def cmd_sweep(args) -> int:
                               retries=retries, progress=not args.no_progress, keys=keys)
     except sweep.SweepError as e:
         raise UserError(str(e)) from None
+    except KeyboardInterrupt:
+        print(f"\nwarpmill: interrupted; the finished runs are kept in {args.outdir} "
+              "(run the same command again to resume)", file=sys.stderr)
+        return 130
     print(sweep.format_summary(res), file=sys.stderr)
     return 1 if res.failed else 0
 
@@ -339,9 +343,34 @@ def _add_sweep_parser(sub) -> None:
     s.set_defaults(func=cmd_sweep)
 
 
+def cmd_view(args) -> int:
+    """``warpmill view``: the live browser viewer or a run's playback (warpmill/viewer/commands.py)."""
+    from .viewer.commands import cmd_view as view
+
+    return view(args)
+
+
+def cmd_render(args) -> int:
+    """``warpmill render``: a headless video of a run (warpmill/viewer/commands.py)."""
+    from .viewer.commands import cmd_render as render
+
+    return render(args)
+
+
+def _add_view_render_parsers(sub) -> None:
+    from .viewer.commands import add_parsers
+
+    add_parsers(sub)
+    sub.choices["view"].set_defaults(func=cmd_view)
+    sub.choices["render"].set_defaults(func=cmd_render)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="warpmill", description="DEM engine for tumbling ball mills")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    from .cli_tools import add_bench_parser
+
+    add_bench_parser(sub)
     r = sub.add_parser("run", help="run one mill (default: the embedded reference mill)",
                        description="Run one mill and print a summary (the reference mill without a scene file).",
                        epilog="exit status: 0 done, 2 user error (bad scene/option, --out exists), "
@@ -356,6 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
     _add_sweep_parser(sub)
+    _add_view_render_parsers(sub)
     return p
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -143,6 +144,7 @@ class Simulation:
         self.events: list[np.ndarray] = []
         self.nlist = 0
         self.n_rebuilds = 0
+        self.launch_counts = Counter()
         self.n_slot_overflows = 0
         self.r_max = float(m.radius.max())
         cell = 2.0 * self.r_max + m.skin
@@ -158,6 +160,12 @@ class Simulation:
         self._move_np = self.move_flag.numpy() if self.device.is_cpu else None
         self._overflow_np = self.overflow.numpy() if self.device.is_cpu else None
         self.build_neighbors()
+
+    def kernel_report(self) -> dict:
+        """The kernels this simulation built, with the features they were built for,
+        and how often each was launched."""
+        return {"features": self.features, "label": self.features.label(),
+                "kernels": {k: {"launches": n} for k, n in sorted(self.launch_counts.items())}}
 
     @property
     def force(self):
@@ -266,8 +274,11 @@ class Simulation:
                 wp.launch(self.k_grid_points, dim=m.n_balls,
                           inputs=[x, self.ball_world, self.world_origin, self.grid_pts], device=self.device)
                 self.grid.build(self.grid_pts, self.grid_cell)
+                self.launch_counts["grid_points"] += 1
+                self.launch_counts["hash_grid_build"] += 1
 
                 def launch(off, cnt, slot):
+                    self.launch_counts["build_list_grid"] += 1
                     wp.launch(self.k_build_grid, dim=cnt, device=self.device, inputs=[
                         self.grid.id, off, self.radius, self.ball_world, self.world_length, ft(self.r_max),
                         ft(m.skin), x, self.grid_pts, self.nbr[old], self.nbr_count[old], self.nbr_hist[old],
@@ -275,6 +286,7 @@ class Simulation:
                         self.ev_nbr[new], self.x_build])
             else:
                 def launch(off, cnt, slot):
+                    self.launch_counts["build_list_brute"] += 1
                     wp.launch(self.k_build_brute, dim=cnt, device=self.device, inputs=[
                         off, self.radius, self.ball_world, self.world_length, ft(m.skin), x,
                         self.nbr[old], self.nbr_count[old], self.nbr_hist[old], self.ev_nbr[old],
@@ -353,6 +365,7 @@ class Simulation:
             self._launches[key] = cmd
         cmd.set_param_at_index(2, self.step_index)
         cmd.launch()
+        self.launch_counts["step"] += 1
 
     def step(self, n_steps: int = 1):
         """Advance n_steps time steps."""

@@ -1,0 +1,57 @@
+"""Scene-specialised kernels: a scene compiles and launches only the physics it uses."""
+
+import pytest
+
+from helpers import scene
+from warpmill.engine import Simulation
+from warpmill.kernels.features import Features
+from warpmill.kernels.step import make_step_kernel
+
+
+def _frictionless_drum():
+    return scene("3d", **{"liner.kind": "plain", "materials.ball_ball.friction": 0.0,
+                          "materials.ball_liner.friction": 0.0, "media.count": 30})
+
+
+def test_plain_frictionless_drum_builds_and_launches_only_what_it_uses():
+    s = _frictionless_drum()
+    sim = Simulation(s, threads=1)
+    f = sim.features
+    assert (f.dim, f.friction, f.shell, f.segments, f.endwalls, f.periodic, f.events) == (
+        3, False, True, False, True, False, False)
+    assert sim.n_slots == 1  # no liner contact slots: no history, no events to key
+    sim.set_omega(s.omega())
+    sim.step(300)
+    kernels = sim.kernel_report()["kernels"]
+    assert set(kernels) == {"grid_points", "hash_grid_build", "build_list_grid", "step"}
+    assert kernels["step"]["launches"] == 300
+    assert kernels["build_list_grid"]["launches"] == sim.n_rebuilds
+
+
+@pytest.mark.parametrize("dim,expect", [
+    ("2d", dict(dim=2, friction=True, segments=True, endwalls=False, periodic=False)),
+    ("slab", dict(dim=3, friction=True, segments=True, endwalls=False, periodic=True)),
+    ("3d", dict(dim=3, friction=True, segments=True, endwalls=True, periodic=False)),
+])
+def test_reference_mill_features(dim, expect):
+    f = Simulation(scene(dim), threads=1).features
+    for k, v in expect.items():
+        assert getattr(f, k) == v, k
+    assert not f.events and not f.clip_normal
+
+
+def test_events_only_when_asked():
+    assert Simulation(scene("2d", **{"run.events": True}), threads=1).features.events
+    assert not Simulation(scene("2d"), threads=1).features.events
+
+
+def test_absent_features_are_compiled_out():
+    """The generated code of the plain frictionless drum is much smaller than that of
+    a lifter mill with friction and events: the absent terms are not in it."""
+    plain = make_step_kernel(Features(dim=3, friction=False, segments=False, endwalls=True))
+    full = make_step_kernel(Features(dim=3, friction=True, segments=True, endwalls=True, events=True))
+    try:
+        size = [len(k.module._run_codegen(dict(k.module.options), True)[0]) for k in (plain, full)]
+    except Exception as e:  # private Warp API: skip rather than fail if it moves
+        pytest.skip(f"Warp codegen not reachable: {e}")
+    assert size[0] < 0.6 * size[1]
