@@ -21,7 +21,7 @@ from warpmill.scene import SceneError, default_scene
 from warpmill.sweep import expand_grid, run_id, run_sweep
 
 TINY = ["time.revolutions=0.5", "time.settle=0.05", "time.steady_start_rev=0", "media.count=20",
-        "time.steps_per_contact=10"]
+        "time.steps_per_contact=10", "time.sample_interval=0.01"]  # few rows: RunWriter appends cost ~8 ms a row
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 
 
@@ -251,7 +251,7 @@ def _complete_files(runs_dir):
 
 def test_kill_and_resume(tmp_path):
     out = tmp_path / "sw"
-    args = ["sweep", *[a for s in TINY for a in ("--set", s)], "--set", "time.revolutions=2",
+    args = ["sweep", *[a for s in TINY for a in ("--set", s)], "--set", "time.revolutions=1",
             "--grid", "mill.speed_percent_critical=60:90:10", "--workers", "1", "--batch", "1",
             "--outdir", str(out), "--no-progress"]
     p = subprocess.Popen([sys.executable, "-m", "warpmill.cli", *args], stdout=subprocess.PIPE,
@@ -286,3 +286,17 @@ def test_kill_and_resume(tmp_path):
     assert [r["status"] for r in idx] == ["complete"] * 4
     assert [float(r["mill.speed_percent_critical"]) for r in idx] == [60.0, 70.0, 80.0, 90.0]
     assert not [f for f in os.listdir(runs) if f.startswith(".")]
+
+
+def test_existing_scheduler_address(tmp_path):
+    import logging
+
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=logging.ERROR) as cluster:
+        scenes = expand_grid(tiny(), {}, seeds=2)
+        rows = run_sweep(scenes, tmp_path, scheduler=cluster.scheduler_address, progress=False)
+        assert rows.done == 2 and [r["status"] for r in rows] == ["complete", "complete"]
+        assert [r["batch_size"] for r in rows] == [2, 2]  # two seeds of one mill: one batch of worlds
+        assert len(cluster.scheduler_info["workers"]) == 1  # the cluster outlives the sweep

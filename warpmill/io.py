@@ -159,6 +159,7 @@ class RunWriter:
         self.n_frames = 0
         self._since_flush = 0
         self._pending: list[tuple[str, Any]] = []
+        self._sbuf: list[dict] = []
         self.status = "running"
         self.closed = False
         self._critical, self._sigint_pending, self._prev_sigint = 0, False, None
@@ -243,15 +244,25 @@ class RunWriter:
             if v.ndim not in (0, 1) or (v.ndim == 1 and v.shape != (self.n_worlds,)):
                 raise ValueError(f"series {name!r}: want a scalar or shape ({self.n_worlds},), got {v.shape}")
             values[name] = v
+        self._sbuf.append(values)  # written in blocks at flush(): one resize per dataset
+        self.n_series += 1
+        self._tick()
+
+    def _write_series_buffer(self) -> None:
+        if not self._sbuf:
+            return
+        rows, self._sbuf = self._sbuf, []
+        k = len(rows)
         with self._atomic():
-            i = self.n_series
             for name in self.series_names:
                 ds = self._f["series"][name]
-                ds.resize(i + 1, axis=0)
-                if name in values:
-                    ds[i] = values[name]
-            self.n_series = i + 1
-            self._tick()
+                i0 = ds.shape[0]
+                block = np.full((k,) + ds.shape[1:], np.nan)
+                for r, values in enumerate(rows):
+                    if name in values:
+                        block[r] = values[name]
+                ds.resize(i0 + k, axis=0)
+                ds[i0:] = block
 
     def append_events(self, events: np.ndarray) -> None:
         """Append collision events: a structured array with the fields of EVENT_FIELDS
@@ -297,6 +308,7 @@ class RunWriter:
 
     def flush(self) -> None:
         """Make every appended sample visible to readers and durable against a crash."""
+        self._write_series_buffer()
         self._f.flush()
         self._since_flush = 0
 
@@ -325,7 +337,7 @@ class RunWriter:
             return
         try:
             with self._atomic():
-                self._f.flush()
+                self.flush()
                 self._f.close()
                 self.closed = True
                 with h5py.File(self.path, "r+", libver="latest") as f:

@@ -411,10 +411,17 @@ def local_gpu_count() -> tuple[int, bool]:
     fake = os.environ.get(FAKE_GPUS_ENV)
     if fake:
         return int(fake), True
+    return _cuda_count(), False
+
+
+def _cuda_count() -> int:
     import warp as wp
 
+    if hasattr(wp, "LOG_WARNING") and hasattr(wp.config, "log_level"):  # no greeting on stdout
+        wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
+    wp.config.quiet = True
     wp.init()
-    return int(wp.get_cuda_device_count()), False
+    return int(wp.get_cuda_device_count())
 
 
 def _worker_name():
@@ -576,10 +583,7 @@ def run_batch(spec: dict) -> list[dict]:
         if requested != "cpu":
             n_gpus = spec.get("n_gpus") or 0
             if not spec.get("fake_gpus") and not n_gpus:
-                import warp as wp
-
-                wp.init()
-                n_gpus = wp.get_cuda_device_count()
+                n_gpus = _cuda_count()
             device = pick_device(requested, worker, n_gpus)
     except Exception as e:  # noqa: BLE001
         return [_failed(r, _error_text(e), device, worker, t0, len(runs)) for r in runs]
