@@ -252,7 +252,7 @@ def _set(scene, dotted, value):
 BAD = [
     ("mill.radius", -1.0), ("mill.radius", 0.01), ("mill.radius", 25.0), ("mill.radius", float("nan")),
     ("mill.length", 0.0), ("mill.length", 101.0), ("mill.direction", "up"), ("mill.direction", 1),
-    ("mill.speed_percent_critical", 0.0), ("mill.speed_percent_critical", 401.0),
+    ("mill.speed_percent_critical", -1.0), ("mill.speed_percent_critical", 401.0),
     ("mill.speed_rpm", -5.0), ("mill.speed_rpm", 2e4), ("mill.gravity", -1.0), ("mill.gravity", 200.0),
     ("liner.kind", "spiral"), ("liner.profile", "60"), ("liner.count", 0), ("liner.count", 201),
     ("liner.count", 2.5), ("liner.count", True), ("liner.height", 0.0), ("liner.top_width", -0.001),

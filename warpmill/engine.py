@@ -46,7 +46,10 @@ class Simulation:
     explicit ``positions``/``velocities``/``spins``/``diameters`` (one world),
     ``threads`` (CPU: 1 or 2; default from the scene, 0 = auto), ``neighbor``
     ("grid" = hash grid, "brute" = O(N^2) oracle build), ``nbr_capacity`` (initial
-    Verlet-list row capacity; it grows on overflow).
+    Verlet-list row capacity; it grows on overflow), ``overlaps`` ("resolve": given
+    positions whose balls overlap by more than 1 % of a diameter are pushed apart
+    quasi-statically before the run, velocities held at zero so no energy is released;
+    "refuse": raise ValueError instead).
     """
 
     def __init__(
@@ -60,6 +63,7 @@ class Simulation:
         neighbor: str = "grid",
         device: str | None = None,
         nbr_capacity: int | None = None,
+        overlaps: str = "resolve",
     ):
         _init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -160,6 +164,52 @@ class Simulation:
         self._move_np = self.move_flag.numpy() if self.device.is_cpu else None
         self._overflow_np = self.overflow.numpy() if self.device.is_cpu else None
         self.build_neighbors()
+        if positions is not None:
+            worst = self.max_overlap()
+            if worst > 0.01:
+                if overlaps == "refuse":
+                    raise ValueError(f"positions: balls overlap by {100 * worst:.3g} % of a diameter "
+                                     "(allowed 1 %); move them apart or pass overlaps='resolve'")
+                self.relax_overlaps()
+
+    def max_overlap(self) -> float:
+        """Largest ball-ball overlap now, as a fraction of the pair's mean diameter."""
+        x = self.state_numpy()[0]
+        nb = self.nbr[self.nlist].numpy()
+        cnt = np.minimum(self.nbr_count[self.nlist].numpy(), nb.shape[1])
+        ii = np.repeat(np.arange(len(cnt)), cnt)
+        jj = nb[np.arange(nb.shape[1])[None, :] < cnt[:, None]]
+        if not len(ii):
+            return 0.0
+        d = x[ii] - x[jj]
+        if self.features.periodic:
+            per = self.model.world_length[self.ball_world_np[ii]]
+            d[:, 2] -= per * np.round(d[:, 2] / per)
+        r = self.model.radius
+        return float(np.max((r[ii] + r[jj] - np.linalg.norm(d, axis=1)) / (r[ii] + r[jj])))
+
+    def relax_overlaps(self, target: float = 0.002, max_steps: int = 200000) -> int:
+        """Push overlapping balls apart without releasing their elastic energy: step with
+        the mill still and every velocity and spin reset to zero after each step."""
+        omega, theta0 = self.omega_np.copy(), self.theta0_np.copy()
+        self.set_omega(0.0)
+        zero = np.zeros((self.model.n_balls, 3))
+        steps = 0
+        while steps < max_steps:
+            self.step(10)
+            steps += 10
+            self.v[self.cur].assign(zero)
+            self.w[self.cur].assign(zero)
+            if steps % 200 == 0 and self.max_overlap() < target:
+                break
+        self.take_accumulators()
+        if self.features.events:
+            self.take_events()
+        self.set_omega(omega)
+        self.step_index, self.time = 0, 0.0
+        self.theta0_np = theta0
+        self.world_theta0.assign(theta0)
+        return steps
 
     def kernel_report(self) -> dict:
         """The kernels this simulation built, with the features they were built for,

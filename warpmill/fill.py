@@ -96,32 +96,55 @@ def _lattice(scene: Scene, free_radius: float, spacing: float) -> np.ndarray:
     return pts[order]
 
 
+def _clear_of(pts: np.ndarray, r_new: float, placed: np.ndarray, r_placed: np.ndarray, period: float | None):
+    """Mask of lattice points whose ball would not touch any placed ball."""
+    ok = np.ones(len(pts), dtype=bool)
+    if not len(placed):
+        return ok
+    for a in range(0, len(pts), 2048):
+        d = pts[a:a + 2048, None, :] - placed[None, :, :]
+        if period:
+            d[..., 2] -= period * np.round(d[..., 2] / period)
+        gap = np.sqrt((d * d).sum(-1)) - (r_new + r_placed)[None, :] * LATTICE_GAP
+        ok[a:a + 2048] = (gap > 0).all(1)
+    return ok
+
+
 def place_balls(scene: Scene, inner_radius: float, rng: np.random.Generator, n: int | None = None):
     """Positions (n, 3) and diameters (n,) of the initial charge of one world.
 
-    ``inner_radius`` is the radius free of liner (inside the lifter tops).
+    ``inner_radius`` is the radius free of liner (inside the lifter tops).  Sizes are
+    placed from the largest down, each on its own lattice (spacing 1.05 d), lowest
+    places first, skipping places that would touch a ball already placed.
     """
     if n is None:
         n = ball_count(scene)
     d = ball_diameters(scene, n, rng)
-    dmax = float(d.max())
-    spacing = LATTICE_GAP * dmax
-    free = inner_radius - 0.5 * dmax * LATTICE_GAP
-    if free <= 0:
-        raise SceneError(
-            f"media.diameter = {dmax}: balls do not fit inside the liner (free radius {inner_radius:.4g} m)"
-        )
-    pts = _lattice(scene, free, spacing)
-    if len(pts) < n:
-        raise SceneError(
-            f"media: {n} balls do not fit on the fill lattice ({len(pts)} places); "
-            "lower media.filling_percent or media.count"
-        )
-    pts = pts[:n].copy()
-    jitter = 0.5 * (spacing - dmax) * 0.5
-    pts[:, 0:2] += rng.uniform(-jitter, jitter, size=(n, 2))
-    if scene.domain.dimension != "2d":
-        pts[:, 2] += rng.uniform(-jitter, jitter, size=n)
-        if scene.domain.dimension == "slab":
-            pts[:, 2] %= slice_thickness(scene)
-    return pts, d
+    pos = np.zeros((n, 3))
+    period = slice_thickness(scene) if scene.domain.dimension == "slab" else None
+    placed = np.zeros(n, dtype=bool)
+    for size in sorted(set(d.tolist()), reverse=True):
+        idx = np.nonzero(d == size)[0]
+        spacing = LATTICE_GAP * size
+        free = inner_radius - 0.5 * size * LATTICE_GAP
+        if free <= 0:
+            raise SceneError(
+                f"media.diameter = {size}: balls do not fit inside the liner (free radius {inner_radius:.4g} m)"
+            )
+        pts = _lattice(scene, free, spacing)
+        pts = pts[_clear_of(pts, 0.5 * size, pos[placed], 0.5 * d[placed], period)]
+        if len(pts) < len(idx):
+            raise SceneError(
+                f"media: {n} balls do not fit on the fill lattice ({len(pts)} places for the "
+                f"{len(idx)} balls of {size * 1000:g} mm); lower media.filling_percent or media.count"
+            )
+        pts = pts[: len(idx)].copy()
+        jitter = 0.25 * (spacing - size)
+        pts[:, 0:2] += rng.uniform(-jitter, jitter, size=(len(idx), 2))
+        if scene.domain.dimension != "2d":
+            pts[:, 2] += rng.uniform(-jitter, jitter, size=len(idx))
+            if period:
+                pts[:, 2] %= period
+        pos[idx] = pts
+        placed[idx] = True
+    return pos, d

@@ -60,6 +60,7 @@ class Probe:
         self.work = np.zeros(nw)
         self.diss = np.zeros(nw)
         self.t_rot = None  # time the rotation started
+        self.periods = np.array([s.revolution_period() for s in sim.scenes])
         self.sim.take_accumulators()
 
     def sample(self) -> dict:
@@ -73,7 +74,7 @@ class Probe:
         ke, pe, el = sim.energies()
         com = sim.centre_of_mass()
         g = -sim.model.gravity[1]
-        rev = np.zeros_like(omega) if self.t_rot is None else (sim.time - self.t_rot) * np.abs(omega) / (2 * math.pi)
+        rev = np.zeros_like(omega) if self.t_rot is None else (sim.time - self.t_rot) / self.periods
         row = {
             "time": sim.time,
             "revolution": rev,
@@ -127,7 +128,7 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
     s0 = scenes[0]
     dt = sim.dt
     omega = np.array([s.omega() for s in scenes])
-    periods = 2 * math.pi / np.abs(omega)
+    periods = np.array([s.revolution_period() for s in scenes])
     settle_steps = int(math.ceil(s0.time.settle / dt))
     rot_steps = int(math.ceil(max(s.time.revolutions for s in scenes) * periods.max() / dt))
     sample_every = max(1, int(round(s0.time.sample_interval / dt)))

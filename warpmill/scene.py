@@ -40,7 +40,7 @@ class Mill:
     """Shell and drive.
 
     radius (0.01, 20] m; length (0, 100] m; direction "cw" | "ccw" (seen from +z);
-    speed_percent_critical (0, 400] % of N_c, or speed_rpm (0, 1e4] rpm; the percent value is
+    speed_percent_critical [0, 400] % of N_c, or speed_rpm [0, 1e4] rpm (0 = a still mill); the percent value is
     used only when speed_rpm is None (setting speed_rpm clears it; a scene file must not set both);
     gravity [0, 100] m/s^2, along -y.
     """
@@ -249,8 +249,8 @@ _PAIR = {"kn": _num(1, 1e12, unit="N/m"), "ks": _num(0, 1e12, unit="N/m"),
 _SCHEMA = {
     "mill": {"radius": _num(0.01, 20, "(]", "m"), "length": _num(0, 100, "(]", "m"),
              "direction": _choice("cw", "ccw"),
-             "speed_percent_critical": _num(0, 400, "(]", "% of critical", optional=True),
-             "speed_rpm": _num(0, 1e4, "(]", "rpm", optional=True), "gravity": _num(0, 100, unit="m/s^2")},
+             "speed_percent_critical": _num(0, 400, "[]", "% of critical", optional=True),
+             "speed_rpm": _num(0, 1e4, "[]", "rpm", optional=True), "gravity": _num(0, 100, unit="m/s^2")},
     "liner": {"kind": _choice("lifters", "plain", "polyline"), "profile": _choice("45", "75", "90", "custom"),
               "count": _int(1, 200), "height": _num(0, 20, "(]", "m"), "top_width": _num(0, 40, unit="m"),
               "bottom_width": _num(0, 40, "(]", "m"), "face_angle": _num(0, 180, "()", "deg"),
@@ -337,7 +337,9 @@ class Scene:
         return -w if self.mill.direction == "cw" else w
 
     def revolution_period(self) -> float:
-        return 60.0 / self.speed_rpm()
+        """One revolution [s]; a still mill counts "revolutions" in periods at critical speed."""
+        rpm = self.speed_rpm()
+        return 60.0 / (rpm if rpm > 0 else self.critical_speed_rpm())
 
     def slab_thickness(self) -> float:
         t = self.domain.slab_thickness
