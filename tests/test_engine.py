@@ -37,8 +37,8 @@ def test_grid_list_equals_brute_force(dim):
     n = {"2d": 60, "slab": 250, "3d": 400}[dim]
     x = _random_charge(dim, n, rng)
     s = scene(dim)
-    a = Simulation(s, positions=x, threads=1, neighbor="grid", nbr_capacity=2)
-    b = Simulation(s, positions=x, threads=1, neighbor="brute")
+    a = Simulation(s, positions=x, threads=1, neighbor="grid", nbr_capacity=2, overlaps="allow")
+    b = Simulation(s, positions=x, threads=1, neighbor="brute", overlaps="allow")
     sa, sb = _pair_sets(a), _pair_sets(b)
     assert sa == sb
     assert sum(len(p) for p in sa) > n  # the charge is dense: many pairs
@@ -61,7 +61,7 @@ def test_list_forces_equal_all_pairs_oracle(dim):
         v[:, 2] = 0
         w[:, :2] = 0
     s = scene(dim, **{"mill.gravity": 0.0})
-    sim = Simulation(s, positions=x, velocities=v, spins=w, threads=1)
+    sim = Simulation(s, positions=x, velocities=v, spins=w, threads=1, overlaps="allow")
     sim.step(1)
     f_list = sim.force.numpy().astype(np.float64)
     t_list = sim.torque.numpy().astype(np.float64)

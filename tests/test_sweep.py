@@ -76,7 +76,7 @@ def test_ranges_and_lists():
 
 @pytest.mark.parametrize("grid, match", [
     ({"mill.speedx": [1]}, r"grid key 'mill\.speedx': unknown setting.*allowed: mill\.radius"),
-    ({"mill.speed_percent_critical": "100:500:100"}, r"mill\.speed_percent_critical.*\(0, 400\] % of critical"),
+    ({"mill.speed_percent_critical": "100:500:100"}, r"mill\.speed_percent_critical.*\[0, 400\] % of critical"),
     ({"domain.dimension": "2d,4d"}, r"domain\.dimension.*'2d', 'slab', '3d'"),
     ({"media.diameter": [0.03, 0.5]}, r"media\.diameter.*\(0, 0\.2\) m"),
 ])
@@ -89,7 +89,7 @@ def test_bad_grid_cli_writes_nothing(tmp_path):
     out = tmp_path / "sw"
     p = cli("sweep", "--grid", "mill.speed_percent_critical=50,450", "--outdir", str(out), "--no-progress")
     assert p.returncode == 2
-    assert "mill.speed_percent_critical" in p.stderr and "(0, 400]" in p.stderr
+    assert "mill.speed_percent_critical" in p.stderr and "[0, 400]" in p.stderr
     assert not out.exists()
 
 

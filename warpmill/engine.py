@@ -49,7 +49,8 @@ class Simulation:
     Verlet-list row capacity; it grows on overflow), ``overlaps`` ("resolve": given
     positions whose balls overlap by more than 1 % of a diameter are pushed apart
     quasi-statically before the run, velocities held at zero so no energy is released;
-    "refuse": raise ValueError instead).
+    "refuse": raise ValueError instead; "allow": take them as they are — the contact law
+    then releases the stored elastic energy, as tests of the law want).
     """
 
     def __init__(
@@ -164,7 +165,7 @@ class Simulation:
         self._move_np = self.move_flag.numpy() if self.device.is_cpu else None
         self._overflow_np = self.overflow.numpy() if self.device.is_cpu else None
         self.build_neighbors()
-        if positions is not None:
+        if positions is not None and overlaps != "allow":
             worst = self.max_overlap()
             if worst > 0.01:
                 if overlaps == "refuse":
