@@ -42,7 +42,7 @@ def test_cuda_head_on_restitution():
         sim.step(50)
         steps += 50
         x, v, _ = sim.state_numpy()
-        if x[1, 0] - x[0, 0] > 2 * r + 0.001:
+        if v[0, 0] < 0 and x[1, 0] - x[0, 0] > 2 * r + 0.002:  # bounced and apart
             break
         assert steps < 100000
     assert v[0, 0] / 1.0 == pytest.approx(-e, rel=5e-3)
@@ -57,3 +57,25 @@ def test_cuda_reference_mill_power_matches_cpu():
         a, b = res["cpu"][key], res["cuda:0"][key]
         tol = 3 * np.hypot(res["cpu"][key + "_stderr"], res["cuda:0"][key + "_stderr"]) + 0.02 * a
         assert abs(a - b) < tol, (key, a, b)
+
+
+@pytest.mark.parametrize("dim", ["2d", "3d"])
+def test_cuda_lazy_rebuild_check_misses_no_contact(dim):
+    """On the GPU the host looks at the rebuild flag every K steps with a lowered
+    trigger; at every look the Verlet list must still hold every touching pair."""
+    s = scene(dim, **{"run.device": "cuda:0", "mill.speed_percent_critical": 90.0})
+    sim = Simulation(s)
+    assert sim.check_every > 1
+    sim.set_omega(s.omega())
+    r = sim.model.radius
+    for _ in range(30):
+        sim.step(sim.check_every * 7)
+        x = sim.state_numpy()[0]
+        d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+        touching = (d < r[:, None] + r[None, :]) & ~np.eye(len(x), dtype=bool)
+        nb = sim.nbr[sim.nlist].numpy()
+        cnt = sim.nbr_count[sim.nlist].numpy()
+        listed = np.zeros_like(touching)
+        for i in range(len(x)):
+            listed[i, nb[i, : cnt[i]]] = True
+        assert not (touching & ~listed).any()

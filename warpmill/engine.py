@@ -164,6 +164,8 @@ class Simulation:
         self._launches = {}
         self._move_np = self.move_flag.numpy() if self.device.is_cpu else None
         self._overflow_np = self.overflow.numpy() if self.device.is_cpu else None
+        self._since_check = 0
+        self._set_check_interval()
         self.build_neighbors()
         if positions is not None and overlaps != "allow":
             worst = self.max_overlap()
@@ -402,7 +404,7 @@ class Simulation:
             ft = self.float_t
             b = 1 - a
             cmd = wp.launch(self.k_step, dim=cnt, device=self.device, record_cmd=True, inputs=[
-                off, slot, self.step_index, ft(self.dt), ft(0.5 * m.skin), self.gravity,
+                off, slot, self.step_index, ft(self.dt), ft(self.trigger), self.gravity,
                 self.radius, self.mass, self.inv_mass, self.inv_inertia, self.ball_world,
                 self.world_omega, self.world_theta0, self.world_shell_r, self.world_inner_r,
                 self.world_length, self.mat, self.seg_a, self.seg_b, self.seg_start, self.pts,
@@ -418,27 +420,56 @@ class Simulation:
         cmd.launch()
         self.launch_counts["step"] += 1
 
+    def _set_check_interval(self):
+        """How often the host looks at the rebuild and overflow flags.
+
+        CPU: every step (the flags are host memory).  GPU: every K steps, to keep the
+        host from waiting on the device each step.  Then the kernel's rebuild trigger
+        is lowered from skin/2 to skin/2 - K v_b dt, with v_b = 1.5 x the fastest physical
+        speed in the mill (liner tip speed + free fall across the diameter; the guards
+        stop a run at 3x): no ball can cross the remaining margin between two looks."""
+        m = self.model
+        k = 1
+        if not self.device.is_cpu:
+            g = -m.gravity[1]
+            r_out = max(gm.outer_radius for gm in m.liners)
+            w_max = max(float(np.max(np.abs(self.omega_np))), max(abs(s.omega()) for s in self.scenes))
+            v_b = 1.5 * (w_max * r_out + math.sqrt(4 * g * r_out) + 1e-3)
+            k = int(max(1, min(64, 0.25 * m.skin / (v_b * self.dt))))
+            self.trigger = 0.5 * m.skin - k * v_b * self.dt
+        else:
+            self.trigger = 0.5 * m.skin
+        self.check_every = k
+        if self.features.events:
+            self.drain_every = max(8, k)
+            self._size_event_buffer()
+        self._launches = {}
+
     def step(self, n_steps: int = 1):
         """Advance n_steps time steps."""
         cpu = self.device.is_cpu
         for _ in range(n_steps):
             a, lst = self.cur, self.nlist
-            if cpu:
-                self._move_np[:] = 0
-            else:
-                self.move_flag.zero_()
             self._split(lambda off, cnt, slot: self._step_launch(a, lst, off, cnt, slot))
             self.cur = 1 - a
             self.step_index += 1
             self.time += self.dt
+            self._since_check += 1
+            if self._since_check < self.check_every:
+                continue
+            self._since_check = 0
             flags = self._move_np if cpu else self.move_flag.numpy()
             if flags.any():
+                if cpu:
+                    self._move_np[:] = 0
+                else:
+                    self.move_flag.zero_()
                 self.build_neighbors()
             if self.features.liner_slots and (self._overflow_np if cpu else self.overflow.numpy()).any():
                 self.overflow.zero_()
                 self.n_slot_overflows += 1
                 self._grow_slots()
-            if self.features.events and self.step_index % self.drain_every == 0:
+            if self.features.events and self.step_index % self.drain_every < self.check_every:
                 self.drain_events()
 
     # ------------------------------------------------------------------ control
@@ -450,6 +481,8 @@ class Simulation:
         self.theta0_np = theta_now - omega * self.dt * self.step_index
         self.omega_np = omega
         self.world_omega.assign(self.omega_np)
+        if not self.device.is_cpu:
+            self._set_check_interval()
         self.world_theta0.assign(self.theta0_np)
 
     def liner_angle(self) -> np.ndarray:
