@@ -178,3 +178,31 @@ def test_fill_is_reproducible_from_the_seed_and_does_not_overlap():
         np.fill_diagonal(d, 1.0)
         assert d.min() > 0.03  # no two 30 mm balls overlap
         assert np.median(a[:, 1]) < 0.0  # in the lower part of the mill
+
+
+@pytest.mark.parametrize("dim", ["2d", "3d"])
+def test_lazy_rebuild_check_misses_no_contact(dim):
+    """The GPU's scheme (flags read every K steps, trigger lowered to keep a margin),
+    run here on the CPU: at every look the Verlet list still holds every touching pair,
+    and the physics matches the every-step check."""
+    s = scene(dim, **{"mill.speed_percent_critical": 90.0})
+    lazy = Simulation(s, threads=1, lazy_flags=True)
+    eager = Simulation(s, threads=1)
+    assert lazy.check_every > 1 and eager.check_every == 1
+    assert lazy.trigger < eager.trigger
+    for sim in (lazy, eager):
+        sim.set_omega(s.omega())
+    r = lazy.model.radius
+    for _ in range(20):
+        lazy.step(lazy.check_every * 11)
+        eager.step(lazy.check_every * 11)
+        x = lazy.state_numpy()[0]
+        d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+        touching = (d < r[:, None] + r[None, :]) & ~np.eye(len(x), dtype=bool)
+        nb = lazy.nbr[lazy.nlist].numpy()
+        cnt = lazy.nbr_count[lazy.nlist].numpy()
+        listed = np.zeros_like(touching)
+        for i in range(len(x)):
+            listed[i, nb[i, : cnt[i]]] = True
+        assert not (touching & ~listed).any()
+    np.testing.assert_allclose(sum(lazy.energies()), sum(eager.energies()), rtol=0.05)

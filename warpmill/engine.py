@@ -50,7 +50,9 @@ class Simulation:
     positions whose balls overlap by more than 1 % of a diameter are pushed apart
     quasi-statically before the run, velocities held at zero so no energy is released;
     "refuse": raise ValueError instead; "allow": take them as they are — the contact law
-    then releases the stored elastic energy, as tests of the law want).
+    then releases the stored elastic energy, as tests of the law want), ``lazy_flags``
+    (look at the rebuild flags every K steps with a lowered trigger; default: on for
+    GPUs, off for the CPU where the flags are host memory).
     """
 
     def __init__(
@@ -65,6 +67,7 @@ class Simulation:
         device: str | None = None,
         nbr_capacity: int | None = None,
         overlaps: str = "resolve",
+        lazy_flags: bool | None = None,
     ):
         _init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -165,6 +168,7 @@ class Simulation:
         self._move_np = self.move_flag.numpy() if self.device.is_cpu else None
         self._overflow_np = self.overflow.numpy() if self.device.is_cpu else None
         self._since_check = 0
+        self.lazy_flags = (not self.device.is_cpu) if lazy_flags is None else bool(lazy_flags)
         self._set_check_interval()
         self.build_neighbors()
         if positions is not None and overlaps != "allow":
@@ -430,7 +434,7 @@ class Simulation:
         stop a run at 3x): no ball can cross the remaining margin between two looks."""
         m = self.model
         k = 1
-        if not self.device.is_cpu:
+        if self.lazy_flags:
             g = -m.gravity[1]
             r_out = max(gm.outer_radius for gm in m.liners)
             w_max = max(float(np.max(np.abs(self.omega_np))), max(abs(s.omega()) for s in self.scenes))
@@ -481,7 +485,7 @@ class Simulation:
         self.theta0_np = theta_now - omega * self.dt * self.step_index
         self.omega_np = omega
         self.world_omega.assign(self.omega_np)
-        if not self.device.is_cpu:
+        if self.lazy_flags:
             self._set_check_interval()
         self.world_theta0.assign(self.theta0_np)
 
