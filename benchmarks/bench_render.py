@@ -11,8 +11,9 @@ veryfast, yuv420p), with the process and ffmpeg pinned to ``--cores`` CPU cores;
 frames / wall time from the first frame to the closed MP4. The goal (issue 4) is >= 50 fps at
 1280x720 on 2 cores.
 
-``--viewer``: steps/s of the live simulation thread alone and with the viser viewer streaming
-to no browser (the server still encodes every update), to check the viewer costs < ~10 %.
+``--viewer``: steps/s of the 2D reference mill stepped bare (with the power probe, as a run does),
+through the live source on the null backend, and streaming to a viser server (no browser), to
+check that the viewer costs the simulation < ~10 %.
 """
 
 from __future__ import annotations
@@ -55,28 +56,56 @@ def bench_video(run: str, frames: int, width: int, height: int) -> dict:
 
 
 def bench_viewer(seconds: float = 8.0) -> dict:
+    """Steps per second of the 2D reference mill (turning from the start): bare stepping, the
+    live source on the null backend, and the live source streaming to a viser server (no
+    browser connected: the server still encodes every update)."""
+    import math
+
+    from warpmill.engine import Simulation
+    from warpmill.run import Probe
     from warpmill.scene import default_scene
     from warpmill.viewer.frames import LiveSource
+    from warpmill.viewer.null import null_viewer
 
-    def rate(with_viewer: bool) -> float:
-        src = LiveSource(default_scene().with_overrides(["time.settle=0"])).start()
-        viewer = None
-        if with_viewer:
+    scene = default_scene().with_overrides(["time.settle=0"])
+
+    def bare() -> float:
+        sim = Simulation(scene)
+        sim.set_omega(scene.omega())
+        probe = Probe(sim)
+        every = max(1, int(round(scene.time.sample_interval / sim.dt)))
+        sim.step(every)
+        t0, s0 = time.perf_counter(), sim.step_index
+        while time.perf_counter() - t0 < seconds:
+            sim.step(every)
+            probe.sample()
+            probe.rows.clear()
+        r = (sim.step_index - s0) / (time.perf_counter() - t0)
+        sim.close()
+        return r
+
+    def streamed(kind: str) -> float:
+        src = LiveSource(scene)
+        if kind == "viser":
             from warpmill.viewer.live import ViserViewer
 
             viewer = ViserViewer(src, host="127.0.0.1", port=0)
-            viewer.start()
+        else:
+            viewer = null_viewer(src)
+        viewer.start()
         time.sleep(1.0)
         s0, t0 = src.sim.step_index, time.perf_counter()
         time.sleep(seconds)
         r = (src.sim.step_index - s0) / (time.perf_counter() - t0)
-        if viewer is not None:
-            viewer.stop()
-        src.stop()
+        viewer.stop()
         return r
 
-    alone, viewed = rate(False), rate(True)
-    return {"steps_per_s_alone": alone, "steps_per_s_with_viewer": viewed, "slowdown": 1.0 - viewed / alone}
+    out = {"steps_per_s_bare": bare(), "steps_per_s_null_viewer": streamed("null"),
+           "steps_per_s_viser": streamed("viser")}
+    out["slowdown_viser_vs_bare"] = 1.0 - out["steps_per_s_viser"] / out["steps_per_s_bare"]
+    out["slowdown_null_vs_bare"] = 1.0 - out["steps_per_s_null_viewer"] / out["steps_per_s_bare"]
+    assert all(math.isfinite(v) for v in out.values())
+    return out
 
 
 def main(argv=None) -> int:

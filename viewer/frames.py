@@ -11,7 +11,7 @@ frames). Two sources make frames the same way (``make_frame``):
   restart with another liner or ball size) are commands the stepping thread applies between
   chunks of steps, so the viewer never touches the simulation's arrays;
 * ``FileSource`` reads a run file (``warpmill.io.read_run``): frame ``i`` of the run, with the
-  series (powers, revolutions) at that frame's time; ``Player`` plays it back in wall time.
+  series (powers, revolutions) at that frame's time; ``playback.Player`` plays it back in wall time.
 
 The browser viewer (``viewer/live.py``), the video renderer (``viewer/render.py``) and the null
 backend of the tests (``viewer/null.py``) all read these frames.
@@ -212,7 +212,7 @@ class LiveSource:
         self._overlay = no_overlay()
         self._rate_marks = deque(maxlen=64)
         self._rate_marks.append((time.perf_counter(), self.sim.step_index, self.sim.time))
-        self._published = 0
+        self._published = getattr(self, "_published", 0)  # frame indices go on across restarts
         self._t_publish = 0.0
 
     def _start_rotation(self):
@@ -376,7 +376,7 @@ class LiveSource:
             t_from = items[-1][0] - self.window_revs * 2.0 * math.pi / max(w, 1e-9)
             items = [it for it in items if it[0] >= t_from - 1e-9]
             ov = compute_overlay(info, np.array([it[0] for it in items]), np.stack([it[1] for it in items]),
-                                 np.stack([it[2] for it in items]), w)
+                                 np.stack([it[2] for it in items]), w, keep_window=True)
             with self._lock:
                 if info is self.info:
                     self._overlay = ov
@@ -399,15 +399,22 @@ class LiveSource:
     def power_history(self, max_points: int = 400) -> tuple[np.ndarray, ...]:
         """(time, P_torque, P_balance, P_dissipation) [s, W], block means down to ``max_points``."""
         rows = np.array(list(self._power_rows), float).reshape(-1, 4)
-        return _decimate(rows, max_points)
+        return _decimate(rows, max_points, _plot_block(self.scene))
 
 
-def _decimate(rows: np.ndarray, max_points: int) -> tuple[np.ndarray, ...]:
-    if len(rows) > max_points:
-        k = int(math.ceil(len(rows) / max_points))
+def _decimate(rows: np.ndarray, max_points: int, min_block: int = 1) -> tuple[np.ndarray, ...]:
+    """Columns of ``rows`` as block means, blocks of at least ``min_block`` rows, at most ``max_points``."""
+    k = max(int(min_block), int(math.ceil(len(rows) / max_points)) if len(rows) > max_points else 1)
+    if k > 1:
         m = len(rows) // k * k
         rows = rows[len(rows) - m:].reshape(-1, k, rows.shape[1]).mean(axis=1)
     return tuple(rows[:, j].copy() for j in range(rows.shape[1]))
+
+
+def _plot_block(scene: Scene) -> int:
+    """Samples per point of the power plot: means over 1/20 of a revolution (the samples of a
+    few milliseconds each swing with every impact)."""
+    return max(1, int(round(0.05 * scene.revolution_period() / scene.time.sample_interval)))
 
 
 # ---------------------------------------------------------------------------- file
@@ -542,76 +549,7 @@ class FileSource:
 
     def power_history(self, t: float, max_points: int = 400) -> tuple[np.ndarray, ...]:
         st = self._series_t
-        sel = st <= t + 1e-12
+        sel = (st <= t + 1e-12) & (st > self.info.scene.time.settle)  # settling is start-up
         cols = [st[sel]] + [(self.power[r][sel] if self.power[r] is not None else np.full(sel.sum(), np.nan))
                             for r in ROUTES]
-        return _decimate(np.stack(cols, 1), max_points)
-
-
-class Player:
-    """Plays a FileSource back in wall time: the same ``latest()`` as a LiveSource.
-
-    ``speed``: simulated seconds per wall second; ``seek(i)`` jumps to frame i; ``loop``: start
-    again after the last frame.
-    """
-
-    kind = "file"
-
-    def __init__(self, source: FileSource, speed: float = 1.0, loop: bool = True):
-        self.source = source
-        self.info = source.info
-        self.speed = float(speed)
-        self.loop = loop
-        self.paused = False
-        self.error = None
-        self._lock = threading.Lock()
-        self._t0_wall = time.perf_counter()
-        self._t0_sim = float(source.times[0])
-        self._cache: Frame | None = None
-
-    def start(self) -> "Player":
-        return self
-
-    def stop(self):
-        pass
-
-    def index(self) -> int:
-        with self._lock:
-            if self.paused:
-                t = self._t0_sim
-            else:
-                t = self._t0_sim + (time.perf_counter() - self._t0_wall) * self.speed
-            times = self.source.times
-            if t > times[-1] + 0.5 * self.source.frame_dt:
-                if self.loop and not self.paused:
-                    self._t0_wall, self._t0_sim, t = time.perf_counter(), float(times[0]), float(times[0])
-                else:
-                    t = float(times[-1])
-            return int(min(np.searchsorted(times, t + 1e-9, side="right") - 1, len(times) - 1))
-
-    def seek(self, i: int):
-        with self._lock:
-            self._t0_sim = float(self.source.times[int(np.clip(i, 0, self.source.n_frames - 1))])
-            self._t0_wall = time.perf_counter()
-
-    def pause(self):
-        i = self.index()
-        with self._lock:
-            self.paused = True
-            self._t0_sim = float(self.source.times[i])
-
-    def resume(self):
-        with self._lock:
-            self.paused = False
-            self._t0_wall = time.perf_counter()
-
-    def latest(self) -> Frame:
-        i = max(self.index(), 0)
-        if self._cache is None or self._cache.index != i:
-            f = self.source.frame(i)
-            f.paused = self.paused
-            self._cache = f
-        return self._cache
-
-    def power_history(self, max_points: int = 400):
-        return self.source.power_history(self.latest().time, max_points)
+        return _decimate(np.stack(cols, 1), max_points, _plot_block(self.info.scene))

@@ -29,6 +29,9 @@ class Overlay:
     n_frames: int = 0
     frames: np.ndarray | None = None
     """Indices of the window's frames in a run file (FileSource), else None."""
+    window: tuple | None = None
+    """(times, positions, velocities, |omega|) the values were computed from, when kept (live
+    viewer: a check that the overlays are the analysis of these frames)."""
     pdp: np.ndarray | None = None
     """Position density of the window (``analysis.load.position_density``: H[i, j], x bins i,
     y bins j over [-R, R]^2), when asked for."""
@@ -55,9 +58,11 @@ def no_overlay() -> Overlay:
     return Overlay()
 
 
-def compute_overlay(info, times, positions, velocities, omega_abs: float, frames=None, pdp: bool = False) -> Overlay:
+def compute_overlay(info, times, positions, velocities, omega_abs: float, frames=None, pdp: bool = False,
+                    keep_window: bool = False) -> Overlay:
     """Overlays of frames (F, N, 3) of one mill (``info``: viewer.frames.MillInfo) turning at
-    |omega| = ``omega_abs`` [rad/s]; ``pdp`` adds the position density of the frames."""
+    |omega| = ``omega_abs`` [rad/s]; ``pdp`` adds the position density of the frames,
+    ``keep_window`` keeps the frames in ``Overlay.window``."""
     from warpmill.analysis.load import dynamic_angle_of_repose, position_density, shoulder_toe
 
     t = np.asarray(times, float)
@@ -76,4 +81,5 @@ def compute_overlay(info, times, positions, velocities, omega_abs: float, frames
                                                 info.direction)["chord_deg"])
     return Overlay(toe_deg=toe, shoulder_deg=sh, impact_toe_deg=float(st["impact_toe_deg"]), repose_deg=rep,
                    t_from=float(t[0]), t_to=float(t[-1]), n_frames=len(t),
-                   frames=None if frames is None else np.asarray(frames), pdp=h)
+                   frames=None if frames is None else np.asarray(frames), pdp=h,
+                   window=(t, positions, velocities, float(omega_abs)) if keep_window else None)

@@ -26,10 +26,20 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from . import style
-from .frames import ROUTES, Frame, MillInfo
+from .backend import readouts
+from .frames import ROUTES, WINDOW_REVS, Frame, MillInfo
+
+PANEL_ROWS = ("simulated time", "revolutions", "mill speed", *(f"power, {r} route" for r in ROUTES), "toe",
+              "shoulder", "repose (chord)")
+"""Readouts (viewer/backend.py, the same texts as the browser viewer) in the video's panel."""
 
 SS = 4
 """Supersampling factor of the liner polygons."""
+VIEWS = ("axial", "perspective")
+PERSPECTIVE_DISTANCE = 1.2
+"""Camera distance in front of the feed end, in mill diameters (perspective view)."""
+TUBE = (72, 77, 86)
+"""The inside of the shell seen in perspective."""
 
 
 def _font(size: int):
@@ -40,7 +50,7 @@ def _font(size: int):
 
 
 def _fmt(x, spec):
-    return format(x, spec) if x is not None and math.isfinite(x) else "–"
+    return format(x, spec) if x is not None and math.isfinite(x) else "n/a"
 
 
 @dataclass
@@ -64,7 +74,9 @@ class Renderer:
     """
 
     def __init__(self, info: MillInfo, width: int = 1280, height: int = 720, colouring: str = "speed",
-                 pdp: bool = False, overlays: bool = True):
+                 pdp: bool = False, overlays: bool = True, view: str = "axial"):
+        if view not in VIEWS:
+            raise ValueError(f"view = {view!r}: must be one of {', '.join(VIEWS)}")
         if colouring not in style.COLOURINGS:
             raise ValueError(f"colouring = {colouring!r}: must be one of {', '.join(style.COLOURINGS)}")
         if width < 64 or height < 64:
@@ -75,6 +87,12 @@ class Renderer:
         extent = max(info.outer_radius, info.mill_radius) + self.wall
         self.layout = _Layout(width, height, mill_w, mill_w, 0.5 * mill_w, 0.5 * height,
                               0.47 * min(mill_w, height) / extent)
+        # perspective: a pinhole camera on the axis, PERSPECTIVE_DISTANCE mill diameters in front of
+        # the feed end (z = thickness), looking along -z; the front plane keeps the axial scale
+        self.persp = None
+        if view == "perspective" and info.dimension != "2d":
+            dist = PERSPECTIVE_DISTANCE * 2.0 * info.mill_radius
+            self.persp = (info.thickness + dist, self.layout.scale * dist)  # (camera z, focal length [px])
         u = height / 720.0
         self.f_title, self.f_text, self.f_small = _font(round(26 * u)), _font(round(19 * u)), _font(round(15 * u))
         self.line_w = max(1.5, 2.5 * u)
@@ -91,6 +109,21 @@ class Renderer:
         xy = np.asarray(xy, float)
         return np.stack([L.cx + xy[..., 0] * L.scale, L.cy - xy[..., 1] * L.scale], -1)
 
+    def depth_scale(self, z) -> np.ndarray:
+        """Pixels per metre at axial positions z: the front-plane scale times cam_dist / depth in
+        the perspective view, the axial scale otherwise."""
+        if self.persp is None:
+            return np.full(np.shape(z), self.layout.scale)
+        cam_z, f = self.persp
+        return f / np.maximum(cam_z - np.asarray(z, float), 1e-9)
+
+    def project(self, xyz) -> np.ndarray:
+        """Mill points (..., 3) [m] -> pixel coordinates (..., 2) of the view."""
+        L = self.layout
+        p = np.asarray(xyz, float)
+        k = self.depth_scale(p[..., 2])
+        return np.stack([L.cx + p[..., 0] * k, L.cy - p[..., 1] * k], -1)
+
     # -- static parts --------------------------------------------------------------------
     def _background(self) -> Image.Image:
         L, info = self.layout, self.info
@@ -98,7 +131,13 @@ class Renderer:
         big = Image.new("RGB", (L.mill_w * SS, L.height * SS), style.BACKGROUND)
         d = ImageDraw.Draw(big)
         c = np.array([L.cx, L.cy]) * SS
-        if info.has_shell:
+        if self.persp is not None and info.has_shell:  # front ring, inside of the tube, back end wall
+            back = float(self.depth_scale(0.0))
+            for r, k, col in ((info.mill_radius + self.wall, L.scale, style.SHELL), (info.mill_radius, L.scale, TUBE),
+                              (info.mill_radius, back, style.INTERIOR)):
+                rp = r * k * SS
+                d.ellipse([c[0] - rp, c[1] - rp, c[0] + rp, c[1] + rp], fill=col)
+        elif info.has_shell:
             for r, col in ((info.mill_radius + self.wall, style.SHELL), (info.mill_radius, style.INTERIOR)):
                 rp = r * L.scale * SS
                 d.ellipse([c[0] - rp, c[1] - rp, c[0] + rp, c[1] + rp], fill=col)
@@ -128,8 +167,7 @@ class Renderer:
                    fill=style.TEXT_DIM)
         self._rows_y = y + 1.6 * self.f_title.size + 3.4 * self.f_small.size
         self._rows_x = x
-        labels = ["time", "revolutions", "speed", "power, torque route", "power, balance route",
-                  "power, dissipation route", "toe", "shoulder", "repose (chord)"]
+        labels = list(PANEL_ROWS)
         dy = 1.45 * self.f_text.size
         for k, lab in enumerate(labels):
             col = {"toe": style.TOE, "shoulder": style.SHOULDER, "repose (chord)": style.REPOSE}.get(lab, style.TEXT_DIM)
@@ -160,6 +198,8 @@ class Renderer:
     # -- liner ---------------------------------------------------------------------------
     def _liner(self, img: Image.Image, polygons):
         info = self.info
+        if self.persp is not None and info.has_shell:
+            return self._liner_perspective(img, polygons)
         if not info.has_shell:
             for p in polygons:  # the free inside of a polyline liner
                 self._polygon(img, p, style.INTERIOR)
@@ -170,8 +210,30 @@ class Renderer:
             q = np.where((r >= R * (1 - 1e-6))[:, None], p * (out / np.maximum(r, 1e-12))[:, None], p)
             self._polygon(img, q, style.LINER)  # feet pushed into the shell ring: no seam
 
+    def _liner_perspective(self, img: Image.Image, polygons):
+        """Lifters as prisms from the back end (z = 0) to the front (z = thickness): the faces the
+        camera on the axis sees (outward normal towards the axis), lit by a head light, then the
+        front caps."""
+        z1 = self.info.thickness
+        for p in polygons:
+            n = len(p)
+            area = 0.5 * float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+            for k in range(n):
+                a, b = p[k], p[(k + 1) % n]
+                e = b - a
+                normal = np.array([e[1], -e[0]]) * (1.0 if area > 0 else -1.0) / max(math.hypot(*e), 1e-12)
+                mid = 0.5 * (a + b)
+                facing = -float(normal @ mid) / max(math.hypot(*mid), 1e-12)
+                if facing <= 0:
+                    continue  # turned away from the axis
+                quad = np.array([[*a, 0.0], [*b, 0.0], [*b, z1], [*a, z1]])
+                self._polygon_px(img, self.project(quad), tuple(int(c * (0.45 + 0.5 * facing)) for c in style.LINER))
+            self._polygon_px(img, self.project(np.column_stack([p, np.full(n, z1)])), style.LINER)
+
     def _polygon(self, img: Image.Image, poly, colour):
-        px = self.to_px(poly)
+        self._polygon_px(img, self.to_px(poly), colour)
+
+    def _polygon_px(self, img: Image.Image, px, colour):
         x0, y0 = np.floor(px.min(0)).astype(int) - 1
         x1, y1 = np.ceil(px.max(0)).astype(int) + 1
         w, h = x1 - x0, y1 - y0
@@ -211,8 +273,9 @@ class Renderer:
             span = max(float(info.thickness), 1e-12)
             depth = np.clip((z - 0.0) / span, 0.0, 1.0)
             cols *= (0.5 + 0.5 * depth)[:, None]
-        px = self.to_px(x[:, :2])
-        rq = np.maximum(1, np.round(np.asarray(frame.radii, float) * L.scale * 4)).astype(int)
+        px = self.project(x) if self.persp is not None else self.to_px(x[:, :2])
+        k = self.depth_scale(x[:, 2]) if self.persp is not None else L.scale
+        rq = np.maximum(1, np.round(np.asarray(frame.radii, float) * k * 4)).astype(int)
         fl = np.floor(px).astype(int)
         fq = np.minimum(((px - fl) * 4).astype(int), 3)
         cols = cols.round().astype(int)
@@ -295,12 +358,8 @@ class Renderer:
     def _panel(self, img: Image.Image, frame: Frame):
         L = self.layout
         d = ImageDraw.Draw(img)
-        ov = frame.overlay
-        rpm = frame.percent_critical / 100.0 * self.info.critical_rpm
-        vals = [f"{frame.time:.3f} s", f"{frame.revolutions:.2f}",
-                f"{frame.percent_critical:.1f} % critical ({rpm:.1f} rpm)",
-                *(f"{_fmt(frame.powers.get(r), '.1f')} W" for r in ROUTES),
-                f"{_fmt(ov.toe_deg, '.1f')}°", f"{_fmt(ov.shoulder_deg, '.1f')}°", f"{_fmt(ov.repose_deg, '.1f')}°"]
+        texts = readouts(frame)
+        vals = [texts[k] for k in PANEL_ROWS]
         if L.panel_x >= L.width:  # no side panel: a compact line at the top left
             d.text((8, 6), f"t {vals[0]}  rev {vals[1]}  {frame.percent_critical:.0f} %c  "
                            f"P {_fmt(frame.powers.get('torque'), '.0f')} W", font=self.f_small, fill=style.TEXT)
@@ -331,7 +390,7 @@ class Renderer:
             self._pdp_key, self._pdp_img = key, im
         img.paste(self._pdp_img, (x0, y0))
         ImageDraw.Draw(img).text((x0, y0 - 1.3 * self.f_small.size),
-                                 "position density (last half revolution)", font=self.f_small, fill=style.TEXT_DIM)
+                                 f"position density (last {WINDOW_REVS:g} revolution)", font=self.f_small, fill=style.TEXT_DIM)
 
     # -- a frame -------------------------------------------------------------------------
     def render_image(self, frame: Frame) -> Image.Image:
@@ -375,7 +434,8 @@ class VideoWriter:
 
     The MP4 default (x264 superfast, diamond motion search, no sub-pixel refinement, no B-frames,
     CRF 20) encodes 1280x720 at ~150 fps on 2 cores, about 3x "veryfast", for files ~2x larger:
-    the pictures are flat colours, so the cheap motion search costs little quality."""
+    the pictures are flat colours, so the cheap motion search costs little quality. A GIF keeps
+    its (palette) frames in memory until ``close``: it is for short clips."""
 
     def __init__(self, path: str, width: int, height: int, fps: float, crf: int = 20, preset: str = "superfast",
                  x264_params: str = "me=dia:subme=0:bframes=0"):
@@ -462,17 +522,24 @@ def frame_indices(times: np.ndarray, fps: float, speed: float = 1.0, start: floa
 
 def render_run(source, out: str, *, width: int = 1280, height: int = 720, fps: float | None = None,
                speed: float = 1.0, start: float | None = None, end: float | None = None,
-               colouring: str = "speed", pdp: bool = False, progress=None) -> dict:
+               colouring: str = "speed", pdp: bool = False, overlays: bool = True, view: str = "axial",
+               progress=None) -> dict:
     """Render the frames of a FileSource to ``out``; ``progress``: callable(done, total) or None.
-    Returns {"frames", "fps", "width", "height", "path", "kind"}."""
+    Returns {"frames", "fps", "width", "height", "path", "kind", "indices" (run frames shown),
+    "wall_s"}."""
+    import time
+
     if fps is None:
-        fps = min(60.0, 1.0 / source.frame_dt) if source.frame_dt > 0 else 30.0
+        fps = 1.0 / source.frame_dt if source.frame_dt > 0 else 30.0
+        fps = min(60.0, float(round(fps)) if abs(fps - round(fps)) < 0.01 * fps else fps)
     idx = frame_indices(source.times, fps, speed, start, end)
-    r = Renderer(source.info, width, height, colouring=colouring, pdp=pdp)
+    source.pdp = source.pdp or pdp
+    r = Renderer(source.info, width, height, colouring=colouring, pdp=pdp, overlays=overlays, view=view)
+    t0 = time.perf_counter()
     with VideoWriter(out, width, height, fps) as w:
         for k, i in enumerate(idx):
-            w.write(r.render(source.frame(int(i))))
+            w.write(r.render(source.frame(int(i), with_overlay=overlays or pdp)))
             if progress is not None:
                 progress(k + 1, len(idx))
     return {"frames": len(idx), "fps": fps, "width": width, "height": height, "path": out, "kind": w.kind,
-            "indices": idx}
+            "indices": idx, "wall_s": time.perf_counter() - t0}

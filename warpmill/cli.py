@@ -345,16 +345,22 @@ def _add_sweep_parser(sub) -> None:
 
 def cmd_view(args) -> int:
     """``warpmill view``: the live browser viewer or a run's playback (warpmill/viewer/commands.py)."""
-    from .viewer.commands import cmd_view as view
+    from .viewer.commands import CommandError, cmd_view as view
 
-    return view(args)
+    try:
+        return view(args)
+    except CommandError as e:
+        raise UserError(str(e)) from None
 
 
 def cmd_render(args) -> int:
     """``warpmill render``: a headless video of a run (warpmill/viewer/commands.py)."""
-    from .viewer.commands import cmd_render as render
+    from .viewer.commands import CommandError, cmd_render as render
 
-    return render(args)
+    try:
+        return render(args)
+    except CommandError as e:
+        raise UserError(str(e)) from None
 
 
 def _add_view_render_parsers(sub) -> None:
@@ -368,9 +374,6 @@ def _add_view_render_parsers(sub) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="warpmill", description="DEM engine for tumbling ball mills")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    from .cli_tools import add_bench_parser
-
-    add_bench_parser(sub)
     r = sub.add_parser("run", help="run one mill (default: the embedded reference mill)",
                        description="Run one mill and print a summary (the reference mill without a scene file).",
                        epilog="exit status: 0 done, 2 user error (bad scene/option, --out exists), "
@@ -386,6 +389,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_run)
     _add_sweep_parser(sub)
     _add_view_render_parsers(sub)
+    from .cli_tools import add_accuracy_parser, add_bench_parser, add_report_parser
+
+    add_report_parser(sub)
+    add_bench_parser(sub)
+    add_accuracy_parser(sub)
     return p
 
 

@@ -1,0 +1,346 @@
+"""The frame stream and the viewers: the live source and the playback on the null backend, then the
+viser viewer in real headless Chromium (Debian's chromium, driven by Playwright; .ci/run installs
+it): the page connects, the canvas shows balls and lifters, the speed slider moves the server's
+mill speed, the toe/shoulder readouts are the analysis of the same frames, several tabs, playback,
+and Ctrl-C stopping `warpmill view`. Every wait polls with a deadline."""
+
+import math
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+
+import numpy as np
+import pytest
+
+from warpmill.analysis.load import shoulder_toe
+from warpmill.scene import default_scene
+from warpmill.viewer import style
+from warpmill.viewer.backend import Controls, Viewer, readouts
+from warpmill.viewer.frames import FileSource, LiveSource
+from warpmill.viewer.playback import Player
+from warpmill.viewer.null import NullBackend, null_viewer
+
+SCENE = ["time.settle=0.1"]
+CHROMIUM = shutil.which("chromium")
+
+
+def poll(pred, timeout=30.0, step=0.05, what="condition"):
+    end = time.monotonic() + timeout
+    while True:
+        v = pred()
+        if v:
+            return v
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(step)
+
+
+# ---------------------------------------------------------------------------- null backend
+@pytest.fixture
+def live():
+    src = LiveSource(default_scene().with_overrides(SCENE), overlay_interval=0.25)
+    v = null_viewer(src).start()
+    yield src, v
+    v.stop()
+
+
+def test_live_stream_settles_turns_and_streams_at_a_steady_rate(live):
+    src, v = live
+    nb: NullBackend = v.backend
+    f = nb.wait_for(lambda f: f.revolutions > 0.05, timeout=60)
+    assert f.info.dimension == "2d" and len(f.positions) == len(f.radii) == len(f.speeds)
+    assert len(f.liner_polygons) == 12 and math.isfinite(f.steps_per_second) and f.real_time_factor > 0
+    n0, t0 = nb.n_shown, time.monotonic()
+    time.sleep(1.0)
+    rate = (nb.n_shown - n0) / (time.monotonic() - t0)
+    assert 10 < rate <= 35, rate  # ~30 frames per second, not one per step
+    f = nb.wait_for(lambda f: all(math.isfinite(f.powers[r]) for r in f.powers) and math.isfinite(f.overlay.toe_deg),
+                    timeout=60)
+    assert all(p > 0 for p in f.powers.values())
+    texts = readouts(f)
+    assert texts["toe"].endswith("°") and texts["power, torque route"].endswith(" W")
+
+
+def test_live_overlay_is_the_analysis_of_its_window(live):
+    src, v = live
+    f = v.backend.wait_for(lambda f: f.overlay.window is not None and math.isfinite(f.overlay.toe_deg), timeout=60)
+    t, x, vel, w = f.overlay.window
+    assert len(t) >= 3 and t[-1] <= f.time + 1e-9
+    info = f.info
+    st = shoulder_toe(x, vel, info.radii, info.mill_radius, info.inner_radius, w, info.direction, time=t,
+                      gravity=info.gravity)
+    assert f.overlay.toe_deg == pytest.approx(st["toe_deg"]) and f.overlay.shoulder_deg == pytest.approx(
+        st["shoulder_deg"], nan_ok=True)
+
+
+def test_live_controls_speed_pause_reset_restart(live):
+    src, v = live
+    c: Controls = v.controls
+    nb = v.backend
+    nb.wait_for(lambda f: f.revolutions > 0, timeout=60)
+    c.set_speed(90)
+    poll(lambda: src.percent_critical == 90 and np.isclose(src.sim.omega_np[0], src.info.omega(90)), what="speed")
+    assert nb.wait_for(lambda f: f.percent_critical == 90).percent_critical == 90
+    assert c.toggle_pause() is True
+    f = nb.wait_for(lambda f: f.paused)
+    time.sleep(0.3)
+    assert nb.last.time == f.time and readouts(nb.last)["state"] == "paused"
+    c.resume()
+    nb.wait_for(lambda g: g.time > f.time + 0.01)
+    c.set_liner("75")
+    g = nb.wait_for(lambda g: g.info.scene.liner.profile == "75", timeout=60)
+    assert g.time < f.time and g.percent_critical == 90  # a new run, at the speed set
+    c.set_ball_size(20)
+    g = nb.wait_for(lambda g: np.allclose(g.radii, 0.01), timeout=60)
+    assert g.info.scene.liner.profile == "75" and len(g.radii) > 44
+    t_before = nb.wait_for(lambda g: g.time > 0.05).time
+    c.reset()
+    nb.wait_for(lambda g: g.time < t_before and np.allclose(g.radii, 0.01), timeout=60)
+    with pytest.raises(ValueError):
+        c.set_liner("60")
+
+
+@pytest.fixture(scope="module")
+def run_file(tmp_path_factory):
+    from test_render import SHORT, write_run
+
+    return write_run(tmp_path_factory.mktemp("viewer") / "run.h5", default_scene().with_overrides(SHORT))
+
+
+def test_playback_follows_wall_time_and_seeks(run_file):
+    src = FileSource(run_file)
+    pl = Player(src, speed=1.0, loop=False)
+    v = Viewer(pl, NullBackend()).start()
+    try:
+        f = v.backend.wait_for(lambda f: f.index >= 10, timeout=10)
+        assert f.n_frames == src.n_frames and readouts(f)["frame"].startswith(f"{f.index + 1} /")
+        v.controls.pause()
+        i = pl.index()
+        time.sleep(0.3)
+        assert pl.index() == i
+        v.controls.seek(3)
+        assert v.backend.wait_for(lambda f: f.index == 3).time == pytest.approx(src.times[3])
+        v.controls.resume()
+        v.backend.wait_for(lambda f: f.index == src.n_frames - 1, timeout=20)  # plays to the end, stays there
+    finally:
+        v.stop()
+
+
+# ---------------------------------------------------------------------------- browser
+needs_browser = pytest.mark.skipif(CHROMIUM is None, reason="needs Debian's chromium (.ci/run installs it)")
+
+
+@pytest.fixture(scope="module")
+def browser():
+    sync_api = pytest.importorskip("playwright.sync_api")
+    if CHROMIUM is None:
+        pytest.skip("needs Debian's chromium (.ci/run installs it)")
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM,
+                              args=["--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader"])
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def served():
+    from warpmill.viewer.live import ViserViewer
+
+    src = LiveSource(default_scene().with_overrides(SCENE), overlay_interval=0.25)
+    v = ViserViewer(src, host="127.0.0.1", port=0).start()
+    assert v.url.startswith("http://127.0.0.1:") and not v.url.endswith(":0/")
+    yield src, v
+    v.stop()
+
+
+def readout(page, label):
+    return page.locator(f"xpath=//label[text()='{label}']/ancestor::div[contains(@class,'mantine-Flex-root')][1]"
+                        "//input").input_value()
+
+
+def number(text):
+    m = re.search(r"-?\d+(?:\.\d+)?", text.replace(",", ""))
+    return float(m.group()) if m else math.nan
+
+
+def open_page(browser, url):
+    # a small canvas: software WebGL on two busy cores draws it several times faster
+    page = browser.new_page(viewport={"width": 800, "height": 560})
+    page.goto(url)
+    poll(lambda: number(readout(page, "simulated time")) > 0, timeout=60, what="the page's first readouts")
+    return page
+
+
+def canvas_free(page, xy):
+    """Which pixels of the canvas no GUI covers: left of the control panel, outside notifications
+    (software WebGL shows one)."""
+    panel_x = page.get_by_text("colour by", exact=True).bounding_box()["x"] - 20
+    ok = xy[:, 0] < panel_x
+    notes = page.locator(".mantine-Notification-root")
+    for k in range(notes.count()):
+        b = notes.nth(k).bounding_box()
+        if b:
+            inside = ((xy[:, 0] > b["x"] - 4) & (xy[:, 0] < b["x"] + b["width"] + 4) & (xy[:, 1] > b["y"] - 4)
+                      & (xy[:, 1] < b["y"] + b["height"] + 4))
+            ok &= ~inside
+    return ok
+
+
+def project(points, cam_z, fov_deg, width, height):
+    """Pixel coordinates of world points for the viewer's camera at (0, 0, cam_z) looking along -z
+    (three.js perspective: vertical field of view, y up)."""
+    p = np.asarray(points, float)
+    depth = cam_z - p[:, 2]
+    f = 1.0 / math.tan(math.radians(fov_deg) / 2)
+    ndc = np.stack([p[:, 0] * f / (depth * width / height), p[:, 1] * f / depth], 1)
+    return np.stack([(ndc[:, 0] + 1) / 2 * width, (1 - ndc[:, 1]) / 2 * height], 1)
+
+
+@pytest.fixture(scope="module")
+def page(browser, served):
+    page = open_page(browser, served[1].url)
+    yield page
+    page.close()
+
+
+@needs_browser
+def test_page_shows_balls_and_lifters(page, served, tmp_path):
+    from PIL import Image
+
+    src, v = served
+    try:
+        poll(lambda: number(readout(page, "revolutions")) > 0.05, timeout=60, what="the mill turning")
+        page.get_by_role("button", name="Pause").click()
+        poll(lambda: src.paused and readout(page, "state") == "paused", what="pause from the page")
+        f = src.latest()
+        time.sleep(2.0)  # the (software-rendered) canvas catches up with the last frame
+        shot = tmp_path / "viewer.png"
+        page.screenshot(path=str(shot))
+        if os.environ.get("WARPMILL_SHOTS"):  # keep the picture to look at
+            shutil.copy(shot, os.path.join(os.environ["WARPMILL_SHOTS"], "viewer.png"))
+        img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+        cam = v.server.initial_camera
+        xy = project(f.positions, cam.position[2], math.degrees(cam.fov), img.shape[1], img.shape[0])
+        free = canvas_free(page, xy)
+        assert free.sum() >= 10
+        px = np.floor(xy[free]).astype(int)
+        got = img[px[:, 1], px[:, 0]]
+        want = style.ball_colours(f)[free].astype(int)
+        hit = (np.abs(got - want).max(axis=1) <= 70).mean()
+        assert hit >= 0.8, hit
+        z_front = 0.5 * f.info.thickness  # the lifters' front caps face the camera
+        lifters = np.array([np.append(p.mean(axis=0), z_front) for p in f.liner_polygons])
+        q = np.floor(project(lifters, cam.position[2], math.degrees(cam.fov), img.shape[1], img.shape[0])).astype(int)
+        q = q[canvas_free(page, q)]
+        assert len(q) >= 3
+        grey = img[q[:, 1], q[:, 0]]
+        spread = grey.max(axis=1) - grey.min(axis=1)
+        assert ((grey.mean(axis=1) > 70) & (spread < 40)).mean() >= 0.8, grey  # lit grey lifters
+    finally:
+        page.get_by_role("button", name="Resume").click()
+        poll(lambda: not src.paused, what="resume from the page")
+
+
+@needs_browser
+def test_speed_slider_moves_the_server_speed(page, served):
+    src, v = served
+    try:
+        start = src.percent_critical
+        thumb = page.get_by_role("slider").first
+        thumb.focus()
+        for _ in range(5):
+            thumb.press("ArrowRight")
+        poll(lambda: src.percent_critical == start + 5, what="the server's speed to follow the slider")
+        poll(lambda: np.isclose(src.sim.omega_np[0], src.info.omega(start + 5)), what="the mill's omega")
+        poll(lambda: readout(page, "mill speed").startswith(f"{start + 5:.1f} %"), what="the speed readout")
+    finally:
+        v.controls.set_speed(75)
+
+
+@needs_browser
+def test_toe_shoulder_readouts_are_the_analysis_of_the_same_frames(page, served):
+    src, v = served
+    try:
+        poll(lambda: math.isfinite(number(readout(page, "toe"))) and math.isfinite(number(readout(page, "shoulder"))),
+             timeout=60, what="toe and shoulder readouts")
+        v.controls.pause()
+        poll(lambda: readout(page, "state") == "paused", what="paused")
+        time.sleep(0.6)  # the overlay thread recomputes the frozen window at least once
+        ov = src.latest().overlay
+        t, x, vel, w = ov.window
+        info = src.info
+        st = shoulder_toe(x, vel, info.radii, info.mill_radius, info.inner_radius, w, info.direction, time=t,
+                          gravity=info.gravity)
+        poll(lambda: abs(number(readout(page, "toe")) - st["toe_deg"]) <= 0.051, what=f"toe {st['toe_deg']:.2f}")
+        assert abs(number(readout(page, "shoulder")) - st["shoulder_deg"]) <= 0.051
+        assert 90 < st["toe_deg"] < 270
+    finally:
+        v.controls.resume()
+
+
+@needs_browser
+def test_several_tabs_and_a_closing_tab(browser, page, served):
+    src, v = served
+    other = open_page(browser, v.url)  # a second tab beside the module's page
+    poll(lambda: len(v.server.get_clients()) >= 2, what="two clients")
+    t0 = number(readout(page, "simulated time"))
+    poll(lambda: number(readout(other, "simulated time")) > t0, what="the second tab following the run")
+    other.close()
+    poll(lambda: len(v.server.get_clients()) == 1, what="the closed tab's client to go")
+    t1 = src.latest().time
+    poll(lambda: number(readout(page, "simulated time")) > t1 + 0.05, what="the run going on after a tab closed")
+    assert src.error is None
+
+
+@needs_browser
+def test_playback_page_has_a_timeline(browser, run_file, served):
+    from warpmill.viewer.live import ViserViewer
+
+    served[0].pause()  # the live run of the other tests would share the two cores with this one
+    pl = Player(FileSource(run_file), loop=True)
+    v = ViserViewer(pl, port=0).start()
+    page = open_page(browser, v.url)
+    try:
+        page.get_by_role("button", name="Pause").click()
+        poll(lambda: pl.paused, what="pause")
+        thumb = page.get_by_role("slider").first
+        thumb.focus()
+        i0 = pl.index()
+        thumb.press("End")
+        poll(lambda: pl.index() == pl.source.n_frames - 1 != i0, what="the timeline to seek to the end")
+        poll(lambda: readout(page, "frame").startswith(f"{pl.source.n_frames} /"), what="the frame readout")
+    finally:
+        page.close()
+        v.stop()
+        served[0].resume()
+
+
+def test_view_command_serves_and_stops_on_ctrl_c():
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    p = subprocess.Popen([sys.executable, "-m", "warpmill.cli", "view", "--port", "0", "--set", "time.settle=0.05"],
+                         stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
+    try:
+        url = None
+        end = time.monotonic() + 90
+        while url is None and time.monotonic() < end:
+            line = p.stderr.readline()
+            m = re.search(r"open (http://127\.0\.0\.1:\d+/)", line)
+            url = m.group(1) if m else None
+            if not line and p.poll() is not None:
+                break
+        assert url, "no URL printed"
+        with urllib.request.urlopen(url, timeout=10) as r:
+            assert r.status == 200 and b"<html" in r.read(2000).lower()
+        p.send_signal(signal.SIGINT)
+        assert p.wait(timeout=30) == 0
+        with pytest.raises(OSError):
+            urllib.request.urlopen(url, timeout=2)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
