@@ -5,9 +5,9 @@
     run_study("report_dir", quick=True)          # runs the reference study, then reports
 
 Modules: ``data`` (reading the sweep, per-run analysis, torque-arm estimate), ``figures``
-(matplotlib figures), ``document`` (choosing the runs, report.md, results.csv), ``study``
-(the reference study's grid).  See docs/report.md.  Names are imported lazily, so that the
-analysis processes (``data``) do not load matplotlib.
+(matplotlib figures), ``sections`` (choosing the runs of each figure and table), ``document``
+(report.md, results.csv), ``study`` (the reference study's grid).  See docs/report.md.  Names
+are imported lazily, so that the analysis processes (``data``) do not load matplotlib.
 """
 
 _NAMES = {"ReportError": "data", "load_sweep": "data", "FIGURES": "document", "make_report": "document",

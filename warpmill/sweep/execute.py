@@ -1,0 +1,261 @@
+"""Running a sweep: batching of small mills (``plan_batches``), the injected-failure test
+hook, and ``run_sweep``, which runs the batches on Dask (a LocalCluster, one worker per
+GPU for a CUDA sweep, or an existing scheduler) with retries and keeps index.csv current."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+import uuid
+
+import numpy as np
+
+from ..scene import Scene, SceneError, _get, _parse_value
+from .common import FAIL_ENV, SMALL_MILL_BALLS, SweepError
+from .files import SweepResult, _base_row, _file_state, _fill_result, _lock, prepare, write_index
+from .grid import _grid_keys, _rule
+from .worker import _error_text, local_gpu_count, run_batch
+
+# ----------------------------------------------------------------------------- planning
+def run_steps(scene: Scene) -> int:
+    """Time steps of a run (settling + turning), as ``warpmill.run.run`` counts them."""
+    dt = scene.time_step()
+    period = 2 * math.pi / abs(scene.omega())
+    return int(math.ceil(scene.time.settle / dt)) + int(math.ceil(scene.time.revolutions * period / dt))
+
+
+def batch_key(scene: Scene):
+    """Scenes with equal keys can run as one batch of worlds: same dimension, precision,
+    device, time step, settling time, sample and frame intervals, threads, event
+    recording, and the same number of steps (so no world is stepped past its own end)."""
+    t, r = scene.time, scene.run
+    return (scene.domain.dimension, r.precision, r.device, repr(scene.time_step()), repr(float(t.settle)),
+            repr(float(t.sample_interval)), repr(float(t.frame_interval)), r.threads,
+            bool(getattr(r, "events", False)), run_steps(scene))
+
+
+def plan_batches(items, batch: int = 16, n_workers: int = 1) -> list[list]:
+    """Group items (objects with .scene and .n_balls) into batches: small mills with equal
+    ``batch_key``, at most ``batch`` per batch, in near-equal chunks; batches are split
+    further while there are fewer of them than workers.  Large mills run alone."""
+    groups: dict = {}
+    out = []
+    for it in items:
+        if it.n_balls > SMALL_MILL_BALLS or batch <= 1:
+            out.append([it])
+        else:
+            groups.setdefault(batch_key(it.scene), []).append(it)
+
+    def chunks(its, k):
+        q, r = divmod(len(its), k)
+        cuts = np.cumsum([0] + [q + (i < r) for i in range(k)])
+        return [its[a:b] for a, b in zip(cuts[:-1], cuts[1:])]
+
+    for its in groups.values():
+        out.extend(chunks(its, math.ceil(len(its) / batch)))
+    while len(out) < n_workers:
+        big = max(range(len(out)), key=lambda i: len(out[i]), default=None)
+        if big is None or len(out[big]) < 2:
+            break
+        out[big:big + 1] = chunks(out[big], 2)
+    return out
+
+
+def _fail_rules():
+    text = os.environ.get(FAIL_ENV, "").strip()
+    rules = []
+    for part in filter(None, (p.strip() for p in text.split(";"))):
+        pat, _, n = part.partition("@")
+        rules.append((pat.strip(), int(n) if n.strip() else None))
+    return rules
+
+
+def _injected(rules, pt, attempt):
+    for pat, n in rules:
+        if n is not None and attempt > n:
+            continue
+        if "=" in pat:
+            key, _, raw = pat.partition("=")
+            key = key.strip()
+            try:
+                val = _get(pt.scene, key)
+                want = _parse_value(raw.strip(), _rule(key))
+            except (AttributeError, SceneError):
+                continue
+            if val == want or str(val) == str(want):
+                return True
+        elif pt.id.startswith(pat):
+            return True
+    return False
+
+
+# ----------------------------------------------------------------------------- running
+def run_sweep(scenes, outdir, scheduler=None, workers=None, batch=16, retries=2, progress=True,
+              keys=None) -> SweepResult:
+    """Run the scenes of a sweep into ``outdir`` (see the ``warpmill.sweep`` doc) and return the index rows.
+
+    scheduler: None (a LocalCluster of processes on this machine) or a Dask scheduler
+    address ("tcp://host:port"), or a ``distributed.Client``; workers: processes of the
+    local cluster (default: the number of cores; one per GPU for a CUDA sweep); batch:
+    most worlds per batch; retries: extra attempts of a failed run; progress: a tqdm bar
+    over runs on stderr; keys: the grid keys for the index columns (default: the
+    settings that differ between the scenes)."""
+    t0 = time.perf_counter()
+    scenes = list(scenes)
+    batch = int(batch)
+    retries = int(retries)
+    if batch < 1:
+        raise SceneError(f"batch = {batch!r}: must be an integer >= 1")
+    if retries < 0:
+        raise SceneError(f"retries = {retries!r}: must be an integer >= 0")
+    if workers is not None and int(workers) < 1:
+        raise SceneError(f"workers = {workers!r}: must be an integer >= 1")
+    outdir = os.fspath(outdir)
+    points = prepare(scenes, outdir)
+    keys = list(keys) if keys is not None else _grid_keys([p.scene for p in points])
+    keys = [k for k in keys if k != "run.seed"]
+    fail_rules = _fail_rules()
+    cuda = any(p.scene.run.device != "cpu" for p in points)
+    n_gpus, fake = (0, False)
+    if cuda and scheduler is None:
+        n_gpus, fake = local_gpu_count()
+        if n_gpus == 0:
+            raise SweepError("run.device = 'cuda': no CUDA device on this machine; use run.device = \"cpu\" "
+                             "(--device cpu) or a --scheduler whose workers have GPUs")
+    os.makedirs(os.path.join(outdir, "runs"), exist_ok=True)
+    lock = _lock(outdir)
+    index_path = os.path.join(outdir, "index.csv")
+    result = SweepResult()
+    result.index_path, result.outdir = index_path, outdir
+    try:
+        for f in os.listdir(os.path.join(outdir, "runs")):  # temporaries of killed runs
+            if f.startswith(".") and ".h5.tmp-" in f:
+                try:
+                    os.remove(os.path.join(outdir, "runs", f))
+                except OSError:
+                    pass
+        pending = []
+        for pt in points:
+            status, summary = _file_state(pt.path)
+            if status == "complete":
+                pt.row = _base_row(pt, keys, "complete")
+                pt.row["skipped"] = True
+                _fill_result(pt.row, summary)
+                result.skipped += 1
+            else:
+                pt.row = _base_row(pt, keys, "pending")
+                pending.append(pt)
+        rows = lambda: [p.row for p in points]  # noqa: E731
+        write_index(index_path, rows(), keys)
+        if pending:
+            _execute(pending, scheduler, workers, batch, retries, progress, n_gpus, fake, cuda, fail_rules,
+                     lambda: write_index(index_path, rows(), keys), len(points), result.skipped)
+    finally:
+        try:
+            os.remove(lock)
+        except OSError:
+            pass
+    result.extend(p.row for p in points)
+    result.done = sum(1 for p in points if p.row["status"] == "complete" and not p.row.get("skipped"))
+    result.failed = sum(1 for p in points if p.row["status"] == "failed")
+    result.pending = sum(1 for p in points if p.row["status"] == "pending")
+    result.wall_time_s = time.perf_counter() - t0
+    return result
+
+
+def _execute(pending, scheduler, workers, batch, retries, progress, n_gpus, fake, cuda, fail_rules, save,
+             total, skipped):
+    import logging
+
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    own_client = True
+    if scheduler is None:
+        n = int(workers) if workers else (os.cpu_count() or 1)
+        kw = {}
+        if cuda:
+            n = min(n, n_gpus) if workers else n_gpus
+            kw["resources"] = {"GPU": 1}
+        n = max(1, min(n, len(pending)))
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR, **kw)
+        client = Client(cluster)
+        gpu_resource = cuda
+    elif isinstance(scheduler, Client):
+        client, own_client = scheduler, False
+    else:
+        try:
+            client = Client(scheduler, timeout=30)
+        except OSError as e:
+            raise SweepError(f"--scheduler {scheduler}: cannot connect: {e}") from None
+    try:
+        info = client.scheduler_info()["workers"]
+        n_workers = max(1, len(info))
+        if scheduler is not None:
+            gpu_resource = cuda and any(w.get("resources", {}).get("GPU") for w in info.values())
+        by_id = {p.id: p for p in pending}
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total, initial=skipped, unit="run", desc="warpmill sweep", file=sys.stderr,
+                       dynamic_ncols=sys.stderr.isatty(), mininterval=0.2 if sys.stderr.isatty() else 5.0)
+
+        def submit(batch_pts, ac=None):
+            for p in batch_pts:
+                p.attempts += 1
+                p.row["attempts"] = p.attempts
+            spec = {"runs": [{"id": p.id, "scene": p.scene, "path": p.path,
+                              "fail": _injected(fail_rules, p, p.attempts)} for p in batch_pts],
+                    "n_gpus": n_gpus if scheduler is None else 0, "fake_gpus": fake,
+                    "attempt": max(p.attempts for p in batch_pts)}
+            fut = client.submit(run_batch, spec, pure=False, key=f"warpmill-batch-{uuid.uuid4().hex}",
+                                resources={"GPU": 1} if gpu_resource else None)
+            fut.warpmill_ids = [p.id for p in batch_pts]
+            if ac is not None:
+                ac.add(fut)
+            return fut
+
+        futs = [submit(b) for b in plan_batches(pending, batch, n_workers)]
+        ac = as_completed(futs)
+        try:
+            for fut in ac:
+                ids = fut.warpmill_ids
+                try:
+                    results = fut.result()
+                except Exception as e:  # noqa: BLE001  (a killed worker, a lost task, ...)
+                    results = [{"id": i, "status": "failed", "error": _error_text(e), "summary": None}
+                               for i in ids]
+                retry = []
+                for r in results:
+                    p = by_id[r["id"]]
+                    if r["status"] == "complete":
+                        p.row["status"], p.row["error"] = "complete", ""
+                        _fill_result(p.row, r["summary"])
+                        if bar is not None:
+                            bar.update(1)
+                    elif p.attempts <= retries:
+                        p.row["error"] = r.get("error", "")
+                        retry.append(p)
+                    else:
+                        p.row["status"], p.row["error"] = "failed", r.get("error", "")
+                        p.row["device"] = r.get("device", p.row["device"])
+                        if bar is not None:
+                            bar.update(1)
+                for p in retry:  # a failed batch is retried world by world
+                    submit([p], ac)
+                save()
+        finally:
+            if bar is not None:
+                bar.close()
+            for f in futs:
+                f.cancel()
+    finally:
+        if own_client:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+        save()
