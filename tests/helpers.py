@@ -37,3 +37,17 @@ def analytic_contact_time(k, m_eff, e):
     le = math.log(e)
     zeta = -le / math.sqrt(math.pi**2 + le * le)
     return math.pi / (math.sqrt(k / m_eff) * math.sqrt(1.0 - zeta * zeta))
+
+
+def untracked_touching_pairs(sim):
+    """Pairs of balls that touch now but are missing from the Verlet list (should be none)."""
+    x = sim.state_numpy()[0]
+    r = sim.model.radius
+    d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+    touching = (d < r[:, None] + r[None, :]) & ~np.eye(len(x), dtype=bool)
+    nb = sim.nbr[sim.nlist].numpy()
+    cnt = sim.nbr_count[sim.nlist].numpy()
+    listed = np.zeros_like(touching)
+    for i in range(len(x)):
+        listed[i, nb[i, : cnt[i]]] = True
+    return touching & ~listed

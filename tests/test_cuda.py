@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from helpers import analytic_contact_time, scene, sphere_mass
+from helpers import analytic_contact_time, scene, sphere_mass, untracked_touching_pairs
 from warpmill.engine import Simulation
 from warpmill.run import run
 
@@ -67,15 +67,6 @@ def test_cuda_lazy_rebuild_check_misses_no_contact(dim):
     sim = Simulation(s)
     assert sim.check_every > 1
     sim.set_omega(s.omega())
-    r = sim.model.radius
     for _ in range(30):
         sim.step(sim.check_every * 7)
-        x = sim.state_numpy()[0]
-        d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
-        touching = (d < r[:, None] + r[None, :]) & ~np.eye(len(x), dtype=bool)
-        nb = sim.nbr[sim.nlist].numpy()
-        cnt = sim.nbr_count[sim.nlist].numpy()
-        listed = np.zeros_like(touching)
-        for i in range(len(x)):
-            listed[i, nb[i, : cnt[i]]] = True
-        assert not (touching & ~listed).any()
+        assert not untracked_touching_pairs(sim).any()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from helpers import scene
+from helpers import scene, untracked_touching_pairs
 from warpmill.engine import Simulation
 from warpmill.kernels.contacts import make_all_pairs_kernel
 
@@ -192,17 +192,8 @@ def test_lazy_rebuild_check_misses_no_contact(dim):
     assert lazy.trigger < eager.trigger
     for sim in (lazy, eager):
         sim.set_omega(s.omega())
-    r = lazy.model.radius
     for _ in range(20):
         lazy.step(lazy.check_every * 11)
         eager.step(lazy.check_every * 11)
-        x = lazy.state_numpy()[0]
-        d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
-        touching = (d < r[:, None] + r[None, :]) & ~np.eye(len(x), dtype=bool)
-        nb = lazy.nbr[lazy.nlist].numpy()
-        cnt = lazy.nbr_count[lazy.nlist].numpy()
-        listed = np.zeros_like(touching)
-        for i in range(len(x)):
-            listed[i, nb[i, : cnt[i]]] = True
-        assert not (touching & ~listed).any()
+        assert not untracked_touching_pairs(lazy).any()
     np.testing.assert_allclose(sum(lazy.energies()), sum(eager.energies()), rtol=0.05)

@@ -484,14 +484,7 @@ class Scene:
     def from_toml(cls, path) -> "Scene":
         """Load and validate a scene file; a relative liner.polyline_csv is relative to the file."""
         p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise SceneError(f"{p}: scene file not found") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise SceneError(f"{p}: cannot read the scene file: {e}") from None
-        except tomllib.TOMLDecodeError as e:
-            raise SceneError(f"{p}: invalid TOML: {e}") from None
+        data = read_toml(p, "scene")
         liner = data.get("liner")
         if isinstance(liner, dict) and isinstance(liner.get("polyline_csv"), str):
             csv = Path(liner["polyline_csv"])
@@ -579,6 +572,30 @@ def _emit_table(d, prefix, lines):
     lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars)
     for k, v in tables:
         _emit_table(v, f"{prefix}.{k}" if prefix else k, lines)
+
+
+def read_toml(path, what: str = "scene") -> dict:
+    """Parse a TOML file; a missing, unreadable or malformed file is a SceneError naming it."""
+    p = Path(path)
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SceneError(f"{p}: {what} file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise SceneError(f"{p}: cannot read the {what} file: {e}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError(f"{p}: invalid TOML: {e}") from None
+
+
+def flatten(d: Mapping, prefix: str = "") -> dict:
+    """Nested dict -> {"a.b.c": value} (the dotted keys of --set and --grid)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, Mapping):
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def default_scene() -> Scene:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scene import PROFILES, Scene, SceneError
+from ..scene import PROFILES, Scene, SceneError, flatten
 
 try:
     import tomllib
@@ -98,14 +98,7 @@ def size_name(mm: float | None) -> str:
     return "mixed sizes" if mm is None else f"{mm:g} mm"
 
 
-def _flat(d, prefix=""):
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
+_flat = flatten
 
 
 def signature(scene: Scene) -> str:

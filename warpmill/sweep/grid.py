@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scene import _SCHEMA, Scene, SceneError, _parse_value, _toml_value, default_scene
+from ..scene import _SCHEMA, Scene, SceneError, _parse_value, _toml_value, default_scene, flatten, read_toml
 from .common import MAX_POINTS
 
 try:
@@ -111,14 +111,7 @@ def _override(key, value):
     return f"{key}=none" if value is None else f"{key}={_toml_value(value)}"
 
 
-def _flatten(d, prefix=""):
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, Mapping):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
+_flatten = flatten
 
 
 def _base_scene(base) -> Scene:
@@ -195,14 +188,7 @@ def load_sweep_file(path):
         liner.profile = ["45", "75", "90"]            # dotted keys nest; both forms work
     """
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SceneError(f"{p}: sweep file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise SceneError(f"{p}: cannot read the sweep file: {e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise SceneError(f"{p}: invalid TOML: {e}") from None
+    data = read_toml(p, "sweep")
     return _sweep_from_dict(data, p.parent, str(p))
 
 
