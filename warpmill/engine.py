@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-import time
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 
@@ -33,10 +32,6 @@ wp.config.log_level = getattr(wp, "LOG_WARNING", getattr(wp.config, "log_level",
 TWO_THREAD_MIN_BALLS = 6000
 """Below this many balls a second CPU thread costs more than it saves: a hand-off
 between threads costs ~100-150 us per step on the 2-core machine (benchmarks/bench_engine.py)."""
-
-
-def _init_warp():
-    wp.init()
 
 
 class Simulation:
@@ -69,7 +64,7 @@ class Simulation:
         overlaps: str = "resolve",
         lazy_flags: bool | None = None,
     ):
-        _init_warp()
+        wp.init()
         self.model: Model = build_model(scenes, positions, diameters)
         m = self.model
         self.scenes = m.scenes
@@ -404,7 +399,6 @@ class Simulation:
         key = (a, lst, off, cnt, slot)
         cmd = self._launches.get(key)
         if cmd is None:
-            m = self.model
             ft = self.float_t
             b = 1 - a
             cmd = wp.launch(self.k_step, dim=cnt, device=self.device, record_cmd=True, inputs=[
@@ -535,15 +529,3 @@ class Simulation:
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
-
-
-def sync(device):
-    wp.synchronize_device(device)
-
-
-def elapsed(t0: float) -> float:
-    return time.perf_counter() - t0
-
-
-def revolutions_to_steps(periods: np.ndarray, revs: float, dt: float) -> int:
-    return int(math.ceil(float(np.max(periods)) * revs / dt))
