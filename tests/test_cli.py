@@ -69,7 +69,7 @@ def test_short_run_json_and_file(short_run):
         assert r["units"][name] == UNITS[name]
     pos = r["frames"]["positions"]
     assert pos.ndim == 3 and pos.shape[0] >= 1 and pos.shape[1:] == (s["n_balls"], 3)
-    assert cli._finite_or_none(r["summary"]) == s
+    assert cli.json_safe(r["summary"]) == s
 
 
 def test_human_summary(short_run):

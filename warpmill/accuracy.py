@@ -40,7 +40,7 @@ import time
 import numpy as np
 
 from . import guards, physics
-from .accuracy_report import (MD_COLUMNS, MILL_VALUES, STYLE, TINY, TITLES, _cell, _clean, _f,  # noqa: F401
+from .accuracy_report import (MD_COLUMNS, MILL_VALUES, STYLE, TINY, TITLES, _cell, _f,  # noqa: F401
                               _mean, _per_revolution, _row, _wrap, aggregate_mill, energy_closure, machine_info,
                               markdown, mill_errors, plot, pooled_noise, to_json)
 from .engine import Simulation

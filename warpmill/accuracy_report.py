@@ -15,6 +15,8 @@ import platform
 
 import numpy as np
 
+from .io import json_safe
+
 TINY = 1e-17
 """Errors are drawn at least this large on the log axes (an exact 0 has no place there)."""
 
@@ -148,23 +150,9 @@ def machine_info(device="cpu") -> dict:
             "warp": getattr(wp, "__version__", "?"), "numpy": np.__version__, "device": device}
 
 
-def _clean(x):
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def to_json(report) -> str:
     """Strict JSON (NaN and inf as null)."""
-    return json.dumps(_clean(report), indent=1, allow_nan=False)
+    return json.dumps(json_safe(report), indent=1, allow_nan=False)
 
 
 # ----------------------------------------------------------------------------- tables and plot

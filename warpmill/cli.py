@@ -38,6 +38,7 @@ import sys
 import numpy as np
 
 from .guards import InstabilityError
+from .io import json_safe
 from .scene import Scene, SceneError, default_scene
 
 ROUTES = (("power_torque", "torque route"), ("power_balance", "balance route"),
@@ -109,21 +110,9 @@ def _check_device(scene: Scene) -> None:
                         "use --device cpu")
 
 
-def _finite_or_none(x):
-    if isinstance(x, dict):
-        return {k: _finite_or_none(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite_or_none(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def summary_json(summary: dict) -> str:
     """The summary as strict JSON (numpy scalars as numbers, NaN/inf as null)."""
-    return json.dumps(_finite_or_none(summary), indent=2, allow_nan=False,
+    return json.dumps(json_safe(summary), indent=2, allow_nan=False,
                       default=lambda o: o.tolist() if isinstance(o, np.ndarray) else str(o))
 
 
@@ -256,7 +245,7 @@ def cmd_run(args) -> int:
     if args.json:
         sys.stdout.write(summary_json(summary) + "\n")
         sys.stdout.flush()
-    _print_summary(_finite_or_none(summary), args.out)
+    _print_summary(json_safe(summary), args.out)
     return 0
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import threading
@@ -81,6 +82,22 @@ def _unit(name: str) -> str:
         return UNITS[name]
     except KeyError:
         raise KeyError(f"no unit known for dataset {name!r}: add it to warpmill.io.UNITS") from None
+
+
+def json_safe(x: Any) -> Any:
+    """A nested structure made fit for strict JSON: numpy scalars and arrays as Python
+    numbers and lists, NaN and inf as None (null)."""
+    if isinstance(x, Mapping):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return json_safe(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
 
 
 def _jsonable(x: Any) -> Any:
