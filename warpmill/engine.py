@@ -505,10 +505,11 @@ class Simulation:
             a.zero_()
         return out
 
-    def energies(self):
-        """Per-world kinetic, potential (relative to y = 0) and elastic energy [J]."""
+    def energies(self, state=None):
+        """Per-world kinetic, potential (relative to y = 0) and elastic energy [J];
+        ``state``: a ``state_numpy()`` already read, to save reading it again."""
         m = self.model
-        x, v, w = self.state_numpy()
+        x, v, w = state if state is not None else self.state_numpy()
         bw = self.ball_world_np
         nw = m.n_worlds
         ke = 0.5 * m.mass * np.einsum("ij,ij->i", v, v) + 0.5 * m.inertia * np.einsum("ij,ij->i", w, w)
@@ -517,10 +518,11 @@ class Simulation:
         return (np.bincount(bw, weights=ke, minlength=nw), np.bincount(bw, weights=pe, minlength=nw),
                 np.bincount(bw, weights=el, minlength=nw))
 
-    def centre_of_mass(self):
-        """Per-world centre of mass of the charge [m], shape (w, 3)."""
+    def centre_of_mass(self, x=None):
+        """Per-world centre of mass of the charge [m], shape (w, 3); ``x``: positions
+        already read (``state_numpy()[0]``)."""
         m = self.model
-        x = self.state_numpy()[0]
+        x = self.state_numpy()[0] if x is None else x
         bw = self.ball_world_np
         com = np.stack([np.bincount(bw, weights=m.mass * x[:, k], minlength=m.n_worlds) for k in range(3)], 1)
         return com / self.mass_world[:, None]

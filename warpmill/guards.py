@@ -36,10 +36,11 @@ def _advice(sim) -> str:
             f"use time.dt <= t_c/10 = {tc / 10:.3g} s, or leave time.dt unset for t_c/{s.time.steps_per_contact:g}")
 
 
-def check(sim) -> None:
-    """Raise InstabilityError when the state of ``sim`` is unphysical."""
+def check(sim, state=None) -> None:
+    """Raise InstabilityError when the state of ``sim`` is unphysical (``state``: a
+    ``sim.state_numpy()`` already read)."""
     m = sim.model
-    x, v, _ = sim.state_numpy()
+    x, v, _ = state if state is not None else sim.state_numpy()
     t = sim.time
     bad = ~(np.isfinite(x).all(1) & np.isfinite(v).all(1))
     if bad.any():

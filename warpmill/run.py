@@ -61,6 +61,8 @@ class Probe:
         self.diss = np.zeros(nw)
         self.t_rot = None  # time the rotation started
         self.periods = np.array([s.revolution_period() for s in sim.scenes])
+        self.state = None
+        """The (positions, velocities, spins) read at the last sample."""
         self.sim.take_accumulators()
 
     def sample(self) -> dict:
@@ -71,8 +73,9 @@ class Probe:
         torque = imp / dt_int if dt_int > 0 else np.zeros_like(imp)
         self.work += omega * imp
         self.diss += dn + dtn
-        ke, pe, el = sim.energies()
-        com = sim.centre_of_mass()
+        self.state = sim.state_numpy()  # read once per sample: energies, centre of mass, guards
+        ke, pe, el = sim.energies(self.state)
+        com = sim.centre_of_mass(self.state[0])
         g = -sim.model.gravity[1]
         rev = np.zeros_like(omega) if self.t_rot is None else (sim.time - self.t_rot) / self.periods
         row = {
@@ -148,18 +151,19 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
             sim.step(chunk)
             k += chunk
             done += chunk
-            if (sim.step_index - phase_start) % sample_every == 0:
+            sampled = (sim.step_index - phase_start) % sample_every == 0
+            if sampled:
                 row = probe.sample()
                 if writer is not None:
                     writer.append_series(row)
-                guards.check(sim)  # raises InstabilityError with the cause and the step to use
+                guards.check(sim, probe.state)  # raises InstabilityError with the cause and the step to use
                 if sim.features.events:
                     ev = sim.take_events()
                     events.append(ev)
                     if writer is not None:
                         writer.append_events(ev)
             if writer is not None and (sim.step_index - phase_start) % frame_every == 0:
-                x, v, w = sim.state_numpy()
+                x, v, w = probe.state if sampled else sim.state_numpy()
                 writer.append_frame(sim.time, sim.liner_angle(), x, v, w)
             if progress is not None:
                 progress(done, total)
