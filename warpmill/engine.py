@@ -18,7 +18,9 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import warp as wp
 
-from warpmill.kernels.events import Event, EventState
+from warpmill.kernels.contacts import FIRST_ELEMENT_ID, SHELL_ID
+from warpmill.kernels.events import (KIND_BALL_BALL, KIND_BALL_ENDWALL, KIND_BALL_LIFTER, KIND_BALL_SHELL, Event,
+                                     EventState)
 from warpmill.kernels.features import Features
 from warpmill.kernels.neighbors import make_neighbor_kernels
 from warpmill.kernels.step import make_step_kernel
@@ -282,7 +284,7 @@ class Simulation:
         live = np.arange(nb.shape[1])[None, :] < self.nbr_count[self.nlist].numpy()[:, None]
         ii, kk = np.nonzero((st["t0"] >= 0) & live)
         ev = np.zeros(len(ii), dtype=Event.numpy_dtype())
-        ev["kind"] = 0
+        ev["kind"] = KIND_BALL_BALL
         ev["i"], ev["j"] = ii, nb[ii, kk]
         for f in ("t0", "e_imp", "dn", "dt"):
             ev[f] = st[f][ii, kk]
@@ -292,7 +294,8 @@ class Simulation:
         ii, kk = np.nonzero((ids >= 0) & (sw["t0"] >= 0))
         ev = np.zeros(len(ii), dtype=Event.numpy_dtype())
         elem = ids[ii, kk]
-        ev["kind"] = np.where(elem == 0, 2, np.where(elem < 3, 3, 1))
+        ev["kind"] = np.where(elem == SHELL_ID, KIND_BALL_SHELL,
+                              np.where(elem < FIRST_ELEMENT_ID, KIND_BALL_ENDWALL, KIND_BALL_LIFTER))
         ev["i"], ev["j"] = ii, elem
         for f in ("t0", "e_imp", "dn", "dt"):
             ev[f] = sw[f][ii, kk]
@@ -356,16 +359,11 @@ class Simulation:
     def _grow_neighbors(self, cap: int):
         n = self.model.n_balls
         for b in range(2):
-            nb = wp.zeros((n, cap), dtype=wp.int32, device=self.device)
-            nh = wp.zeros((n, cap), dtype=self.vec3, device=self.device)
             old_cap = self.nbr[b].shape[1]
-            nb_np = nb.numpy() if self.device.is_cpu else None
-            if nb_np is not None:
-                nb_np[:, :old_cap] = self.nbr[b].numpy()
-                nh.numpy()[:, :old_cap] = self.nbr_hist[b].numpy()
-            else:
-                nb.assign(np.pad(self.nbr[b].numpy(), ((0, 0), (0, cap - old_cap))))
-                nh.assign(np.pad(self.nbr_hist[b].numpy(), ((0, 0), (0, cap - old_cap), (0, 0))))
+            nb = wp.array(np.pad(self.nbr[b].numpy(), ((0, 0), (0, cap - old_cap))), dtype=wp.int32,
+                          device=self.device)
+            nh = wp.array(np.pad(self.nbr_hist[b].numpy(), ((0, 0), (0, cap - old_cap), (0, 0))),
+                          dtype=self.vec3, device=self.device)
             self.nbr[b], self.nbr_hist[b] = nb, nh
             if self.features.events:
                 ev = np.zeros((n, cap), dtype=EventState.numpy_dtype())

@@ -89,9 +89,7 @@ def _lattice(scene: Scene, free_radius: float, spacing: float) -> np.ndarray:
             nz = max(1, int(math.floor((thick - 2 * r) / spacing)) + 1)
             zs = r * LATTICE_GAP + np.arange(nz) * spacing
             zs = zs[zs <= thick - r * LATTICE_GAP]
-    pts = np.array([[x, y, z] for z in zs for x, y in xy]) if len(zs) > 1 else np.column_stack(
-        [xy, np.full(len(xy), zs[0])]
-    )
+    pts = np.concatenate([np.column_stack([xy, np.full(len(xy), z)]) for z in zs])
     order = np.lexsort((pts[:, 2], pts[:, 0], pts[:, 1]))
     return pts[order]
 

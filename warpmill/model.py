@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from warpmill.kernels.contacts import PAIR_BALL_BALL, PAIR_BALL_LINER  # noqa: F401  (documented indices)
 from warpmill.kernels.features import Features
 
 from . import physics
@@ -53,7 +52,8 @@ class Model:
     world_scale: np.ndarray
     """Factor from the simulated slice to the whole mill length (L / slice)."""
     mat: np.ndarray
-    """Per-world pair table, shape (2 w, 5): rows w*2 + pair, columns k_n, k_s, zeta, mu, clip."""
+    """Per-world pair table, shape (2 w, 5): rows w*2 + pair (kernels.contacts.PAIR_BALL_BALL,
+    PAIR_BALL_LINER), columns k_n, k_s, zeta, mu, clip."""
     seg_a: np.ndarray
     seg_b: np.ndarray
     seg_start: np.ndarray
