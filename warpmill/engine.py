@@ -31,6 +31,12 @@ from .scene import Scene
 wp.config.quiet = True
 wp.config.log_level = getattr(wp, "LOG_WARNING", getattr(wp.config, "log_level", None))
 
+_CALLED_ONCE: set = set()
+"""CPU kernels (by id) already run once in this process.  Warp's CPU backend JIT-links a
+kernel's code on its first call; two threads making that first call at once crash the
+process (SIGSEGV in the worker, seen on the slab step kernel).  The first call of every
+kernel is therefore made from one thread, both halves in turn; later calls run in parallel."""
+
 TWO_THREAD_MIN_BALLS = 6000
 """Below this many balls a second CPU thread costs more than it saves: a hand-off
 between threads costs ~100-150 us per step on the 2-core machine (benchmarks/bench_engine.py)."""
@@ -49,7 +55,10 @@ class Simulation:
     "refuse": raise ValueError instead; "allow": take them as they are — the contact law
     then releases the stored elastic energy, as tests of the law want), ``lazy_flags``
     (look at the rebuild flags every K steps with a lowered trigger; default: on for
-    GPUs, off for the CPU where the flags are host memory).
+    GPUs, off for the CPU where the flags are host memory), ``liner_slots`` (initial
+    number of liner contacts a ball keeps with their histories, >= 1; a ball rarely
+    touches more than the shell, a lifter face and its corner at once, so 4 is seldom
+    exceeded, and a full row grows x2 after the step that overflowed it).
     """
 
     def __init__(
@@ -65,6 +74,7 @@ class Simulation:
         nbr_capacity: int | None = None,
         overlaps: str = "resolve",
         lazy_flags: bool | None = None,
+        liner_slots: int = 4,
     ):
         wp.init()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -131,7 +141,9 @@ class Simulation:
         self.acc_diss_t = wp.zeros(n, dtype=wp.float64, device=dev)
         self.move_flag = wp.zeros(2, dtype=wp.int32, device=dev)
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
-        self.n_slots = 4 if self.features.liner_slots else 1
+        if int(liner_slots) < 1:
+            raise ValueError(f"liner_slots = {liner_slots}: must be >= 1")
+        self.n_slots = int(liner_slots) if self.features.liner_slots else 1
         self.wall_id = wp.full((n, self.n_slots), -1, dtype=wp.int32, device=dev)
         self.wall_hist = wp.zeros((n, self.n_slots), dtype=v3, device=dev)
         self.x_build = wp.zeros(n, dtype=v3, device=dev)
@@ -306,10 +318,16 @@ class Simulation:
         return out
 
     # ------------------------------------------------------------------ launches
-    def _split(self, fn):
-        """Run fn(offset, count) over all balls, on one or two threads."""
+    def _split(self, fn, kernel):
+        """Run fn(offset, count, slot) over all balls, on one or two threads; ``kernel``:
+        the Warp kernel fn launches (its first call in the process runs on one thread)."""
         n = self.model.n_balls
-        if self.threads == 2 and n >= 2:
+        if self.threads == 2 and n >= 2 and id(kernel) not in _CALLED_ONCE:
+            half = n // 2
+            fn(0, half, 0)
+            fn(half, n - half, 1)
+            _CALLED_ONCE.add(id(kernel))
+        elif self.threads == 2 and n >= 2:
             half = n // 2
             fut = self._pool.submit(fn, half, n - half, 1)
             fn(0, half, 0)
@@ -347,7 +365,7 @@ class Simulation:
                         self.nbr[old], self.nbr_count[old], self.nbr_hist[old], self.ev_nbr[old],
                         self.nbr[new], self.nbr_count[new], self.nbr_hist[new], self.ev_nbr[new],
                         self.x_build])
-            self._split(launch)
+            self._split(launch, self.k_build_grid if self.neighbor == "grid" else self.k_build_brute)
             max_count = int(self.nbr_count[new].numpy().max()) if m.n_balls else 0
             if max_count <= self.nbr_cap:
                 break
@@ -446,7 +464,7 @@ class Simulation:
         cpu = self.device.is_cpu
         for _ in range(n_steps):
             a, lst = self.cur, self.nlist
-            self._split(lambda off, cnt, slot: self._step_launch(a, lst, off, cnt, slot))
+            self._split(lambda off, cnt, slot: self._step_launch(a, lst, off, cnt, slot), self.k_step)
             self.cur = 1 - a
             self.step_index += 1
             self.time += self.dt
