@@ -9,8 +9,11 @@ overflow, re-allocates and rebuilds: no contact is ever dropped.
 The tangential history of a pair is carried from the old list to the new one,
 so a rebuild does not reset a lasting contact.
 
-Worlds (independent mills of one batch) are placed side by side in the grid's
-space by a per-world offset, so their balls never meet.  In a periodic slab the
+Worlds (independent mills of one batch) are tiled side by side in the grid's
+space by a per-world offset (``model.py``), so that few of their cells share a
+hash bucket; the grid wraps, so with many worlds buckets are shared, and a
+candidate is taken only from the ball's own world: balls of two worlds never meet,
+whatever the number of worlds.  In a periodic slab the
 query is repeated at the ball's image one period up or down; the slab thickness
 is at least twice the cut-off, so a pair is found through one image at most.
 """
@@ -60,7 +63,7 @@ def make_neighbor_kernels(feat: Features):
         ev_old: wp.array2d(dtype=EventState),
         ev_out: wp.array2d(dtype=EventState),
     ) -> int:
-        """Append j to i's list when within cut-off; returns the new count."""
+        """Append j (of ball i's world) to i's list when within cut-off; returns the new count."""
         d = xi - x_in[j]
         d = vec3(d[0], d[1], d[2] + shift)
         cut = ri + radius[j] + skin
@@ -115,21 +118,22 @@ def make_neighbor_kernels(feat: Features):
         query_r = float(ri + r_max + skin)
         count = int(0)
         p = pts[i]
+        w = ball_world[i]
         for j in wp.hash_grid_query(grid, p, query_r):
-            if j != i:
+            if j != i and ball_world[j] == w:
                 count = add_candidate(i, j, zero, xi, ri, skin, count, x_in, radius,
                                       nbr_old, old_count, hist_old, nbr_out, hist_out, ev_old, ev_out)
         if wp.static(feat.periodic):
-            period = world_length[ball_world[i]]
+            period = world_length[w]
             reach = ri + r_max + skin
             if xi[2] < reach:
                 for j in wp.hash_grid_query(grid, p + wp.vec3(0.0, 0.0, float(period)), query_r):
-                    if j != i:
+                    if j != i and ball_world[j] == w:
                         count = add_candidate(i, j, period, xi, ri, skin, count, x_in, radius,
                                               nbr_old, old_count, hist_old, nbr_out, hist_out, ev_old, ev_out)
             if xi[2] > period - reach:
                 for j in wp.hash_grid_query(grid, p - wp.vec3(0.0, 0.0, float(period)), query_r):
-                    if j != i:
+                    if j != i and ball_world[j] == w:
                         count = add_candidate(i, j, -period, xi, ri, skin, count, x_in, radius,
                                               nbr_old, old_count, hist_old, nbr_out, hist_out, ev_old, ev_out)
         count_out[i] = count

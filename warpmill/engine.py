@@ -165,8 +165,7 @@ class Simulation:
         self.n_slot_overflows = 0
         self.r_max = float(m.radius.max())
         cell = 2.0 * self.r_max + m.skin
-        dims = (128, 128, 4) if self.features.dim == 2 else (64, 64, 32)
-        self.grid = wp.HashGrid(*dims, device=dev)
+        self.grid = wp.HashGrid(*m.grid_dims, device=dev)
         self.grid_cell = cell
         self.grid_pts = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.k_grid_points, self.k_build_grid, self.k_build_brute = make_neighbor_kernels(self.features)

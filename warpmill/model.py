@@ -61,6 +61,9 @@ class Model:
     pt_start: np.ndarray
     world_origin: np.ndarray
     """Offset of each world in the hash grid's space [m], shape (w, 3)."""
+    grid_dims: tuple
+    """Cells of the hash grid along x, y, z: enough to hold every world's tile without
+    wrapping, up to ``MAX_GRID_CELLS`` (beyond, buckets are shared; still correct)."""
     gravity: np.ndarray
     liners: list = field(default_factory=list)
 
@@ -98,6 +101,35 @@ def _features(scenes: list[Scene], liners: list[LinerGeometry]) -> Features:
         events=any(s.run.events for s in scenes),
         integrator=s0.time.integrator,
     )
+
+
+MAX_GRID_CELLS = 1 << 22
+"""Cap on the hash grid's cells (two int32 per cell: 32 MiB).  Past it the grid wraps:
+worlds share buckets, which costs candidate tests but never correctness (the list
+build takes only partners of the ball's own world)."""
+
+
+def _tile_worlds(n_worlds: int, reach: float, length: float, cut: float, dim: int):
+    """Offsets placing the worlds on a square tiling of the x-y plane, one tile of
+    2 reach + 4 cut per world, and the hash-grid dims that cover the tiling
+    (cell = cut)."""
+    spacing = 2.0 * reach + 4.0 * cut
+    nx = int(math.ceil(math.sqrt(n_worlds)))
+    ny = int(math.ceil(n_worlds / nx))
+    w = np.arange(n_worlds)
+    origin = np.zeros((n_worlds, 3))
+    origin[:, 0] = (w % nx) * spacing
+    origin[:, 1] = (w // nx) * spacing
+    cx = int(math.ceil(nx * spacing / cut)) + 1
+    cy = int(math.ceil(ny * spacing / cut)) + 1
+    cz = 1 if dim == 2 else int(math.ceil(length / cut)) + 3
+    cells = cx * cy * cz
+    if cells > MAX_GRID_CELLS:
+        shrink = (MAX_GRID_CELLS / cells) ** (1.0 / 3.0 if dim == 3 else 0.5)
+        cx, cy = max(1, int(cx * shrink)), max(1, int(cy * shrink))
+        if dim == 3:
+            cz = max(1, int(cz * shrink))
+    return origin, (cx, cy, cz)
 
 
 def build_model(
@@ -160,9 +192,7 @@ def build_model(
     r_min = float(radius.min())
     skin = 0.4 * r_min
     cut = 2.0 * float(radius.max()) + skin
-    spacing = 2.0 * reach + 4.0 * cut
-    origin = np.zeros((len(scenes), 3))
-    origin[:, 0] = np.arange(len(scenes)) * spacing
+    origin, grid_dims = _tile_worlds(len(scenes), reach, max(length), cut, feat.dim)
     g0 = scenes[0].mill.gravity
     return Model(
         features=feat,
@@ -186,6 +216,7 @@ def build_model(
         pts=np.array(pts, dtype=float).reshape(-1, 3),
         pt_start=np.array(pt_start, dtype=np.int32),
         world_origin=origin,
+        grid_dims=grid_dims,
         gravity=np.array([0.0, -g0, 0.0]),
         liners=liners,
     )

@@ -1,0 +1,103 @@
+"""Worlds of one batch never touch each other, whatever their number.
+
+The oracle is per-world brute force: every pair of balls of one world within
+contact distance must be in the Verlet list, and no pair of the list may join
+two worlds.  A batch also equals its worlds run one by one (float64, where the
+summation order of a ball's forces is the only difference).
+"""
+
+import numpy as np
+import pytest
+
+import warpmill.model
+from helpers import scene
+from warpmill.engine import Simulation
+
+SMALL = {"mill.radius": 0.1, "media.diameter": 0.02, "run.precision": "float64"}
+
+
+def _list_pairs(sim):
+    nb = sim.nbr[sim.nlist].numpy()
+    cnt = np.minimum(sim.nbr_count[sim.nlist].numpy(), nb.shape[1])
+    ii = np.repeat(np.arange(len(cnt)), cnt)
+    jj = nb[np.arange(nb.shape[1])[None, :] < cnt[:, None]]
+    return ii, jj
+
+
+def _check_worlds_apart(sim):
+    """Per-world brute force: no list pair crosses worlds; every touching pair of one world is listed."""
+    bw = sim.model.ball_world
+    ii, jj = _list_pairs(sim)
+    assert np.all(bw[ii] == bw[jj]), f"{int(np.sum(bw[ii] != bw[jj]))} list pairs join two worlds"
+    listed = set(zip(ii.tolist(), jj.tolist()))
+    x = sim.state_numpy()[0]
+    r = sim.model.radius
+    n_touch = 0
+    for w in range(sim.model.n_worlds):
+        idx = np.flatnonzero(bw == w)
+        d = np.linalg.norm(x[idx, None, :] - x[None, idx, :], axis=2)
+        a, b = np.nonzero((d < r[idx, None] + r[None, idx]) & ~np.eye(len(idx), dtype=bool))
+        missing = [(int(idx[p]), int(idx[q])) for p, q in zip(a, b) if (int(idx[p]), int(idx[q])) not in listed]
+        assert not missing, f"world {w}: touching pairs missing from the list: {missing[:5]}"
+        n_touch += len(a)
+    return n_touch
+
+
+def _speeds(n):
+    return [40.0 + 50.0 * k / max(1, n - 1) for k in range(n)]
+
+
+def _batch(n, **fields):
+    return [scene("2d", **{**SMALL, **fields, "run.seed": k, "mill.speed_percent_critical": p,
+                           "liner.profile": ("45", "75", "90")[k % 3]})
+            for k, p in enumerate(_speeds(n))]
+
+
+@pytest.mark.parametrize("max_cells", [None, 64])
+def test_many_worlds_never_meet(monkeypatch, max_cells):
+    """40 worlds; with max_cells = 64 the hash grid wraps so all worlds share its buckets."""
+    if max_cells:
+        monkeypatch.setattr(warpmill.model, "MAX_GRID_CELLS", max_cells)
+    scenes = _batch(40)
+    sim = Simulation(scenes, threads=1)
+    if max_cells:
+        assert np.prod(sim.model.grid_dims) <= max_cells
+    sim.set_omega([s.omega() for s in scenes])
+    sim.step(3000)  # the balls land on each other
+    touching = 0
+    for _ in range(4):
+        sim.step(1000)
+        touching += _check_worlds_apart(sim)
+    assert touching > 40 * 10  # many contacts were checked
+
+
+def test_64_worlds_equal_64_single_runs():
+    scenes = _batch(64)
+    batch = Simulation(scenes, threads=1)
+    batch.set_omega([s.omega() for s in scenes])
+    batch.step(5000)
+    xb = batch.state_numpy()[0]
+    work_b = batch.take_accumulators()[0]
+    bw = batch.model.ball_world
+    for w, s in enumerate(scenes):
+        one = Simulation(s, threads=1)
+        one.set_omega(s.omega())
+        one.step(5000)
+        x1 = one.state_numpy()[0]
+        np.testing.assert_allclose(xb[bw == w], x1, rtol=0, atol=1e-9, err_msg=f"world {w}")
+        np.testing.assert_allclose(work_b[w], one.take_accumulators()[0][0], rtol=1e-9, err_msg=f"world {w}")
+
+
+@pytest.mark.slow
+def test_thousand_worlds_2000_steps_never_meet():
+    scenes = _batch(1000)
+    sim = Simulation(scenes)
+    sim.set_omega([s.omega() for s in scenes])
+    sim.step(3000)  # the balls land on each other
+    touching = 0
+    for _ in range(4):
+        sim.step(500)
+        touching += _check_worlds_apart(sim)
+    assert touching > 1000 * 10
+    x = sim.state_numpy()[0]
+    assert np.all(np.hypot(x[:, 0], x[:, 1]) < 0.1)  # every ball stays inside its own shell
