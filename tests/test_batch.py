@@ -88,7 +88,6 @@ def test_64_worlds_equal_64_single_runs():
         np.testing.assert_allclose(work_b[w], one.take_accumulators()[0][0], rtol=1e-9, err_msg=f"world {w}")
 
 
-@pytest.mark.slow
 def test_thousand_worlds_2000_steps_never_meet():
     scenes = _batch(1000)
     sim = Simulation(scenes)
