@@ -60,12 +60,11 @@ class UserError(Exception):
 
 
 def _quiet_warp():
-    """Keep Warp's greeting and module-load lines off stdout (``quiet`` is ignored by newer Warp)."""
-    import warp as wp
+    """Initialise Warp without its greeting on stdout or its CUDA-driver warning on stderr
+    (``warpmill.device.init_warp``)."""
+    from .device import init_warp
 
-    if hasattr(wp, "LOG_WARNING") and hasattr(wp.config, "log_level"):
-        wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
-    wp.config.quiet = True
+    init_warp()
 
 
 def _load_scene(args) -> Scene:
@@ -96,18 +95,12 @@ def _check_out(args) -> None:
 
 
 def _check_device(scene: Scene) -> None:
-    import warp as wp
+    from .device import DeviceError, require_device
 
-    wp.init()
-    dev = scene.run.device
-    names = [str(d) for d in wp.get_devices()]
-    if dev == "cuda":
-        ok = any(n.startswith("cuda") for n in names)
-    else:
-        ok = dev in names
-    if not ok:
-        raise UserError(f"run.device = {dev!r}: no such device here (available: {', '.join(names)}); "
-                        "use --device cpu")
+    try:
+        require_device(scene.run.device)
+    except DeviceError as e:
+        raise UserError(str(e)) from None
 
 
 def summary_json(summary: dict) -> str:
@@ -386,9 +379,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+_WARP_COMMANDS = ("run", "sweep", "view", "render", "bench", "accuracy", "report")
+"""Commands that may start Warp: it is initialised first, quietly (no CUDA-driver warning on a CPU)."""
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if args.command in _WARP_COMMANDS:
+            _quiet_warp()
         return args.func(args)
     except (SceneError, UserError) as e:
         print(f"warpmill: error: {e}", file=sys.stderr)
