@@ -192,14 +192,18 @@ def test_sigkill_leaves_flushed_rows(tmp_path):
     path = tmp_path / "run.h5"
     proc = _start_child(path)
     _wait_for(proc, 200)
-    live = read_run(path)  # a reader may open the file while the writer runs (SWMR)
+    live = read_run(path)  # a reader may open the file while the writer runs
     assert live["status"] == "running" and live["series"]["time"].shape[0] >= 190
+    with h5py.File(path, "r") as f:  # plain h5py too: the file is closed between flushes
+        assert f["series/time"].shape[0] >= 190
     proc.send_signal(signal.SIGKILL)
     announced = max(int(x) for x in proc.stdout.read().split() or ["0"])
     proc.wait()
     announced = max(announced, 200)
+    with h5py.File(path, "r") as f:  # opens as it is: no SWMR, no h5clear
+        assert f.attrs["status"] == "running"  # the writer died: never closed
     r = read_run(path)
-    assert r["status"] == "running"  # the writer died: never closed
+    assert r["status"] == "running"
     n = r["series"]["time"].shape[0]
     assert 0 < n <= announced
     assert r["frames"]["time"].shape[0] == n  # frames and series flushed together
@@ -224,3 +228,75 @@ def test_sigint_gives_interrupted_and_all_rows(tmp_path):
     # plain (non-SWMR) readers open a properly closed file too
     with h5py.File(path, "r") as f:
         assert f.attrs["status"] == "interrupted"
+
+
+def _h5_frames(path) -> int:
+    try:
+        with h5py.File(path, "r") as f:
+            return f["frames/time"].shape[0]
+    except (OSError, KeyError):  # not created yet, or the writer is appending right now
+        return 0
+
+
+def test_kill_9_run_opens_with_plain_h5py(tmp_path):
+    """``kill -9`` of ``warpmill run --out``: plain h5py (so ParaView, a user's script) opens the
+    file as it is, and it holds consistent frames and series up to the last flush."""
+    out = tmp_path / "run.h5"
+    args = [sys.executable, "-m", "warpmill.cli", "run", "--set", "time.revolutions=50", "--set",
+            "time.settle=0.05", "--set", "time.frame_interval=0.005", "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while _h5_frames(out) < 12:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "fewer than 12 frames within 120 s"
+            time.sleep(0.05)
+        time.sleep(0.3)  # kill at some moment between or during appends
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    with h5py.File(out, "r") as f:
+        assert f.attrs["status"] == "running" and f.attrs["format"] == "warpmill-run"
+        fr = {k: f["frames"][k][()] for k in f["frames"]}
+        series = {k: f["series"][k][()] for k in f["series"]}
+        radii, shell = f["model/radii"][()], f["scene"].attrs["mill.radius"]
+    n = len(fr["time"])
+    assert n >= 12 and {len(a) for a in fr.values()} == {n}  # frames flushed together
+    assert fr["positions"].shape == (n, len(radii), 3) and np.isfinite(fr["positions"]).all()
+    assert np.all(np.diff(fr["time"]) > 0) and np.all(np.isfinite(fr["liner_angle"]))
+    assert np.all(np.linalg.norm(fr["positions"][:, :, :2], axis=2) < shell)  # inside the mill
+    moved = np.any(fr["positions"][1:] != fr["positions"][:-1], axis=(1, 2))
+    assert moved.all() and np.all(np.abs(fr["positions"][:, :, :2]).max(axis=(1, 2)) > 0)  # no fill values
+    s_len = {len(a) for a in series.values()}
+    assert len(s_len) == 1 and s_len.pop() >= n and np.all(np.diff(series["time"]) > 0)
+    assert series["time"][-1] >= fr["time"][-1] - 0.005
+    r = read_run(out)
+    np.testing.assert_array_equal(r["frames"]["positions"], fr["positions"])
+
+
+def test_writer_waits_for_a_reader_then_writes(tmp_path, monkeypatch):
+    """A reader holding the file open (HDF5 file lock) delays a flush by at most LOCK_WAIT_S."""
+    import warpmill.io as wio
+
+    monkeypatch.setattr(wio, "LOCK_WAIT_S", 0.3)
+    path = tmp_path / "run.h5"
+    w = writer(path, flush_every=1000)
+    code = f"import h5py, sys, time\nf = h5py.File({str(path)!r}, 'r')\nprint('open', flush=True)\ntime.sleep(30)"
+    reader = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert reader.stdout.readline().strip() == "open"
+        for i in range(5):
+            w.append_series(row(i))
+            w.append_frame(*frame(i))
+        t0 = time.monotonic()
+        w.flush()
+        assert 0.25 < time.monotonic() - t0 < 5
+    finally:
+        reader.kill()
+        reader.wait()
+    w.close()
+    _check_rows(read_run(path), 5, 5)

@@ -11,14 +11,21 @@ Layout (all lengths SI, angles in rad, see ``UNITS``)::
     /summary          attrs = scalar/string entries; /summary/json = the whole summary
     /analysis/<name>  analysis groups (write_group)
 
-Every /series and /frames dataset is created up-front, then the file goes into SWMR
-mode (``libver='latest'``): a reader may open it at any time with ``swmr=True``, and a
-killed writer leaves every sample up to the last ``flush()``. HDF5 does not allow
-creating objects, and does not make attribute changes safe for readers, under SWMR,
-so ``close()`` ends SWMR, reopens the file in ``r+`` and writes ``status``, the
-summary and the analysis groups there. ``status`` is "running" while open (or in a
-file whose writer died), "complete" after a clean close, "interrupted" after a close
-from an exception (``with`` block left by KeyboardInterrupt, ...).
+Every /series and /frames dataset is created up-front and the file is closed again.
+Appends are buffered; ``flush()`` (every ``flush_every`` appends, and at close) opens the
+file, writes the buffered rows in blocks and closes it. So between flushes the file on
+disk is a closed, consistent HDF5 file: a reader (``h5py.File(path, "r")``, ParaView, a
+user's script) may open it while the run goes on, and a killed writer leaves a file that
+opens as it is, with every sample up to the last flush. The file is written without SWMR
+and with superblock version 2 (``libver=("v108", "latest")``): SWMR (and any write access
+to a version-3 superblock) marks the superblock "open for write", and a file so marked
+when its writer dies opens only with ``swmr=True`` or after ``h5clear -s``.
+(A kill inside the few milliseconds of a flush may leave that flush's block cut short
+in some datasets; ``read_run`` cuts every group to its common length.) A writer that
+finds the file locked by a reader waits up to ``LOCK_WAIT_S``, then writes without the lock. ``close()`` writes ``status``, the summary and the analysis groups.
+``status`` is "running" while open (or in a file whose writer died), "complete" after a
+clean close, "interrupted" after a close from an exception (``with`` block left by
+KeyboardInterrupt, ...).
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ import math
 import os
 import signal
 import threading
+import time
 from typing import Any, Mapping, Sequence
 
 import h5py
@@ -67,6 +75,12 @@ GLOBAL_SERIES = frozenset({"time", "step", "wall_time", "dt"})
 """Series shared by all worlds: stored (S,), not (S, n_worlds)."""
 
 FRAME_NAMES = ("time", "liner_angle", "positions", "velocities", "spins")
+
+LIBVER = ("v108", "latest")
+"""HDF5 format bounds of a new run file: superblock version 2, which HDF5 never refuses to
+open after a crash (version 3, of ``libver="latest"``, is refused until ``h5clear -s``)."""
+LOCK_WAIT_S = 2.0
+"""How long a writer (or ``read_run``) waits for a file another process has open."""
 
 
 EVENT_FIELDS = (("kind", "i4"), ("world", "i4"), ("i", "i4"), ("j", "i4"), ("t0", "f8"), ("t1", "f8"),
@@ -172,19 +186,21 @@ class RunWriter:
             raise ValueError("n_worlds and n_balls must be >= 1")
         if os.path.exists(self.path) and not overwrite:
             raise FileExistsError(f"{self.path} exists; refusing to overwrite it (overwrite=True to replace)")
-        self.n_series = 0  # rows completely written
+        self.n_series = 0  # rows appended (written to the file at the next flush)
         self.n_frames = 0
         self._since_flush = 0
         self._pending: list[tuple[str, Any]] = []
-        self._sbuf: list[dict] = []
+        self._sbuf: list[dict] = []  # series rows, frames and events waiting for flush()
+        self._fbuf: list[tuple] = []
+        self._ebuf: list[dict] = []
         self.status = "running"
         self.closed = False
         self._critical, self._sigint_pending, self._prev_sigint = 0, False, None
-        self._f = h5py.File(self.path, "w" if overwrite else "x", libver="latest")
+        f = h5py.File(self.path, "w" if overwrite else "x", libver=LIBVER)
         try:
-            self._create(scene_toml, scene_dict, static)
+            with f:
+                self._create(f, scene_toml, scene_dict, static)
         except BaseException:
-            self._f.close()
             os.remove(self.path)
             raise
         if threading.current_thread() is threading.main_thread():
@@ -213,8 +229,8 @@ class RunWriter:
             self._sigint_pending = False
             raise KeyboardInterrupt
 
-    def _create(self, scene_toml, scene_dict, static):
-        f, w, n = self._f, self.n_worlds, self.n_balls
+    def _create(self, f, scene_toml, scene_dict, static):
+        w, n = self.n_worlds, self.n_balls
         f.attrs.update(format=FORMAT, format_version=FORMAT_VERSION, status="running",
                        n_worlds=w, n_balls=n)
         sc = f.create_group("scene")
@@ -241,8 +257,6 @@ class RunWriter:
             ds = ev.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(8192,), dtype=dtype)
             ds.attrs["units"] = EVENT_UNITS[name]
         ev.attrs["kinds"] = "0 ball-ball, 1 ball-lifter, 2 ball-shell, 3 ball-endwall"
-        f.flush()
-        f.swmr_mode = True
 
     # -- appends ----------------------------------------------------------------
     def append_series(self, row: Mapping[str, float | np.ndarray]) -> None:
@@ -265,43 +279,38 @@ class RunWriter:
         self.n_series += 1
         self._tick()
 
-    def _write_series_buffer(self) -> None:
-        if not self._sbuf:
-            return
-        rows, self._sbuf = self._sbuf, []
-        k = len(rows)
-        with self._atomic():
+    def _write_buffers(self, f: h5py.File) -> None:
+        """Append the buffered series rows, frames and events, one block per dataset."""
+        rows, frames, events = self._sbuf, self._fbuf, self._ebuf
+        self._sbuf, self._fbuf, self._ebuf = [], [], []
+        if rows:
             for name in self.series_names:
-                ds = self._f["series"][name]
-                i0 = ds.shape[0]
-                block = np.full((k,) + ds.shape[1:], np.nan)
+                block = np.full((len(rows),) + ((self.n_worlds,) if name not in GLOBAL_SERIES else ()), np.nan)
                 for r, values in enumerate(rows):
                     if name in values:
                         block[r] = values[name]
-                ds.resize(i0 + k, axis=0)
-                ds[i0:] = block
+                _extend(f["series"][name], block)
+        if frames:
+            for k, name in enumerate(FRAME_NAMES):
+                _extend(f["frames"][name], np.stack([fr[k] for fr in frames]))
+        for name, _ in EVENT_FIELDS if events else ():
+            _extend(f["events"][name], np.concatenate([ev[name] for ev in events]))
 
     def append_events(self, events: np.ndarray) -> None:
         """Append collision events: a structured array with the fields of EVENT_FIELDS
         (``Simulation.take_events()``); ``kind``: 0 ball-ball, 1 ball-lifter,
         2 ball-shell, 3 ball-endwall; ``j``: partner ball or liner element."""
         self._check_open()
-        k = len(events)
-        if not k:
+        if not len(events):
             return
-        g = self._f["events"]
-        with self._atomic():
-            n0 = g["t0"].shape[0]
-            for name, _ in EVENT_FIELDS:
-                g[name].resize(n0 + k, axis=0)
-                g[name][n0:] = events[name]
-            self._tick()
+        self._ebuf.append({name: np.array(events[name], dtype=dt) for name, dt in EVENT_FIELDS})
+        self._tick()
 
     def append_frame(self, t: float, liner_angle, positions, velocities, spins) -> None:
         """Append one frame: t [s], liner_angle (n_worlds,) [rad], positions [m],
         velocities [m/s], spins [rad/s] each (n_balls, 3); a 2-column array is padded with z = 0."""
         self._check_open()
-        g, i, n = self._f["frames"], self.n_frames, self.n_balls
+        n = self.n_balls
         arrays = {}
         for name, a in (("positions", positions), ("velocities", velocities), ("spins", spins)):
             a = np.asarray(a, dtype=np.float32)
@@ -310,13 +319,10 @@ class RunWriter:
             if a.shape != (n, 3):
                 raise ValueError(f"frame {name}: want shape ({n}, 3), got {a.shape}")
             arrays[name] = a
-        ang = np.broadcast_to(np.asarray(liner_angle, dtype=np.float32), (self.n_worlds,))
-        with self._atomic():
-            for name, value in (("time", float(t)), ("liner_angle", ang), *arrays.items()):
-                g[name].resize(i + 1, axis=0)
-                g[name][i] = value
-            self.n_frames = i + 1
-            self._tick()
+        ang = np.array(np.broadcast_to(np.asarray(liner_angle, dtype=np.float32), (self.n_worlds,)))
+        self._fbuf.append((np.float64(t), ang, *(arrays[k] for k in FRAME_NAMES[2:])))
+        self.n_frames += 1
+        self._tick()
 
     def _tick(self):
         self._since_flush += 1
@@ -324,12 +330,16 @@ class RunWriter:
             self.flush()
 
     def flush(self) -> None:
-        """Make every appended sample visible to readers and durable against a crash."""
-        self._write_series_buffer()
-        self._f.flush()
+        """Write every appended sample to the file (visible to readers, durable against a
+        crash of this process): open, append the buffered rows, close."""
+        self._check_open()
+        if self._sbuf or self._fbuf or self._ebuf:
+            with self._atomic():
+                with _open_write(self.path) as f:
+                    self._write_buffers(f)
         self._since_flush = 0
 
-    # -- post-run content (written at close, outside SWMR) ----------------------
+    # -- post-run content (written at close) -------------------------------------
     def write_summary(self, summary: Mapping[str, Any]) -> None:
         """Store the run summary: scalar/string entries as /summary attrs, all of it as
         /summary/json. Written at close() (or at once if already closed)."""
@@ -342,26 +352,27 @@ class RunWriter:
 
     def _post(self, item):
         if self.closed:
-            with h5py.File(self.path, "r+", libver="latest") as f:
+            with _open_write(self.path) as f:
                 _write_post(f, [item])
         else:
             self._pending.append(item)
 
     # -- closing ----------------------------------------------------------------
     def close(self, status: str = "complete") -> None:
-        """Flush, end SWMR, then write status, summary and analysis groups. Idempotent."""
+        """Write the buffered rows, status, summary and analysis groups. Idempotent."""
         if self.closed:
             return
         try:
             with self._atomic():
-                self.flush()
-                self._f.close()
                 self.closed = True
-                with h5py.File(self.path, "r+", libver="latest") as f:
-                    for grp, count in (("series", self.n_series), ("frames", self.n_frames)):
-                        for ds in f[grp].values():  # drop a row half-written by an exception
-                            if ds.shape[0] != count:
-                                ds.resize(count, axis=0)
+                with _open_write(self.path) as f:
+                    self._write_buffers(f)
+                    for grp in ("series", "frames"):  # rows of a block half-written by an exception
+                        n = min(ds.shape[0] for ds in f[grp].values())
+                        for ds in f[grp].values():
+                            if ds.shape[0] != n:
+                                ds.resize(n, axis=0)
+                        setattr(self, "n_" + grp, n)
                     _write_post(f, self._pending)
                     f.attrs.update(status=status, n_series=self.n_series, n_frames=self.n_frames)
                 self._pending = []
@@ -379,6 +390,37 @@ class RunWriter:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self.close("complete" if exc_type is None else "interrupted")
+
+
+def _extend(ds: h5py.Dataset, block: np.ndarray) -> None:
+    i0 = ds.shape[0]
+    ds.resize(i0 + len(block), axis=0)
+    ds[i0:] = block
+
+
+def _is_lock_error(e: OSError) -> bool:
+    return e.errno in (11, 35) or "unable to lock file" in str(e)  # EAGAIN (Linux, macOS)
+
+
+def _open_locked(path, mode: str) -> h5py.File:
+    """h5py.File(path, mode), waiting up to LOCK_WAIT_S while another process has it open
+    (a writer between its appends, or a reader); then, for writing, without the lock."""
+    deadline = time.monotonic() + LOCK_WAIT_S
+    while True:
+        try:
+            return h5py.File(path, mode)
+        except OSError as e:
+            if not _is_lock_error(e):
+                raise
+            if time.monotonic() > deadline:
+                if mode == "r":
+                    raise
+                return h5py.File(path, mode, locking=False)
+            time.sleep(0.005)
+
+
+def _open_write(path) -> h5py.File:
+    return _open_locked(path, "r+")
 
 
 def _write_post(f: h5py.File, items) -> None:
@@ -401,10 +443,15 @@ def _write_post(f: h5py.File, items) -> None:
 
 
 def _open_read(path) -> h5py.File:
-    try:  # a file written in SWMR mode (also one whose writer died) opens only this way
-        return h5py.File(path, "r", swmr=True)
-    except OSError:
-        return h5py.File(path, "r")
+    try:
+        return _open_locked(path, "r")
+    except OSError as e:
+        if _is_lock_error(e):
+            raise
+        try:  # a file of an older warpmill, written in SWMR mode, whose writer died
+            return h5py.File(path, "r", swmr=True)
+        except OSError:
+            raise e from None
 
 
 def _attrs(obj) -> dict[str, Any]:
