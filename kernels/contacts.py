@@ -11,6 +11,17 @@ Liner elements live in the rotating liner frame: the shell circle (element id
 (segments, ids 3 + k) and their convex corners (points, ids 3 + n_seg + k).
 A ball keeps up to ``n_slots`` liner contacts with their histories, keyed by
 element id.
+
+A ball touches a lifter (or a polyline's protruding vertex) at its closest
+feature only: a segment when the ball centre projects strictly inside it, a
+convex corner only when the centre lies in the corner's Voronoi region, i.e.
+its projection falls outside both faces that meet there (beyond the corner's
+end of each).  Without that rule a ball pressing on a face within about
+sqrt(2 r delta) of a corner would feel the face and the corner at once (twice
+the force, and a second impact event).  Both tests use the same segment
+parameter (``seg_param``), so on the boundary between the two regions exactly
+one of them fires.  The shell and a lifter face meeting at a foot form a
+concave corner: a ball there touches both, as it physically does.
 """
 
 
@@ -157,6 +168,48 @@ def make_contact_funcs(feat: Features):
                             emit(ev_buf, ev_count, flag_slot, KIND_BALL_BALL, w, i, j, ev, t_now)
                             ev_nbr[i, k] = closed_state()
         return acc
+
+    @wp.func
+    def seg_param(px: float_t, py: float_t, a: vec3, b: vec3) -> float_t:
+        """Parameter t of the projection of (px, py) on the line a + t (b - a), liner frame."""
+        ex = b[0] - a[0]
+        ey = b[1] - a[1]
+        return ((px - a[0]) * ex + (py - a[1]) * ey) / (ex * ex + ey * ey)
+
+    @wp.func
+    def in_corner_region(
+        px: float_t,
+        py: float_t,
+        p: vec3,
+        seg_a: wp.array(dtype=vec3),
+        seg_b: wp.array(dtype=vec3),
+        s0: int,
+        s1: int,
+    ) -> bool:
+        """Whether (px, py) lies in the Voronoi region of corner p: beyond p's end of every
+        segment of the world that ends at p (t <= 0 where p is its start, t >= 1 where p is
+        its end).  Exactly the complement of those segments' own test 0 < t < 1."""
+        zero = float_t(0.0)
+        one = float_t(1.0)
+        tol = float_t(1.0e-8)  # endpoints coincide within 1e-4 of the segment's length
+        inside = int(1)
+        for j in range(s0, s1):
+            a = seg_a[j]
+            b = seg_b[j]
+            ex = b[0] - a[0]
+            ey = b[1] - a[1]
+            eps2 = tol * (ex * ex + ey * ey)
+            dax = a[0] - p[0]
+            day = a[1] - p[1]
+            dbx = b[0] - p[0]
+            dby = b[1] - p[1]
+            if dax * dax + day * day <= eps2:
+                if seg_param(px, py, a, b) > zero:
+                    inside = 0
+            if dbx * dbx + dby * dby <= eps2:
+                if seg_param(px, py, a, b) < one:
+                    inside = 0
+        return inside == 1
 
     @wp.func
     def liner_contact(
@@ -314,8 +367,7 @@ def make_contact_funcs(feat: Features):
                     b = seg_b[k]
                     ex = b[0] - a[0]
                     ey = b[1] - a[1]
-                    len2 = ex * ex + ey * ey
-                    t = ((px - a[0]) * ex + (py - a[1]) * ey) / len2
+                    t = seg_param(px, py, a, b)
                     if t > zero and t < one:
                         qx = a[0] + t * ex
                         qy = a[1] + t * ey
@@ -340,12 +392,15 @@ def make_contact_funcs(feat: Features):
                     dist = wp.sqrt(dx * dx + dy * dy)
                     overlap = ri - dist
                     if overlap > zero and dist > zero:
-                        n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
-                        q = vec3(c * p[0] - s * p[1], s * p[0] + c * p[1], xi[2])
-                        acc, touched = liner_contact(
-                            i, FIRST_ELEMENT_ID + n_seg_all + k, q, n, overlap, omega, xi, vi, wi, mi, k_n, k_s,
-                            zeta, mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched, t_now, ev_wall,
-                        )
+                        # the segments' loop is run only for a corner the ball overlaps (rare)
+                        if in_corner_region(px, py, p, seg_a, seg_b, s0, s1):
+                            n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
+                            q = vec3(c * p[0] - s * p[1], s * p[0] + c * p[1], xi[2])
+                            acc, touched = liner_contact(
+                                i, FIRST_ELEMENT_ID + n_seg_all + k, q, n, overlap, omega, xi, vi, wi, mi, k_n,
+                                k_s, zeta, mu, clip, dt, wall_id, wall_hist, overflow, flag_slot, acc, touched,
+                                t_now, ev_wall,
+                            )
         if wp.static(feat.liner_slots):
             # contacts that ended this step free their slot; their spring energy is lost
             for k in range(wall_id.shape[1]):
