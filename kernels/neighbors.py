@@ -23,8 +23,9 @@ import functools
 
 import warp as wp
 
-from .events import EventState, make_event_funcs
+from .events import make_event_funcs
 from .features import Features
+from .types import make_types
 
 
 @functools.cache
@@ -32,6 +33,7 @@ def make_neighbor_kernels(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     closed_state, _emit = make_event_funcs()
+    T = make_types(feat)
 
     @wp.kernel(module="unique")
     def grid_points(
@@ -55,34 +57,30 @@ def make_neighbor_kernels(feat: Features):
         count: int,
         x_in: wp.array(dtype=vec3),
         radius: wp.array(dtype=float_t),
-        nbr_old: wp.array2d(dtype=int),
+        list_old: T.NeighborList,
         old_count: int,
-        hist_old: wp.array2d(dtype=vec3),
-        nbr_out: wp.array2d(dtype=int),
-        hist_out: wp.array2d(dtype=vec3),
-        ev_old: wp.array2d(dtype=EventState),
-        ev_out: wp.array2d(dtype=EventState),
+        list_new: T.NeighborList,
     ) -> int:
         """Append j (of ball i's world) to i's list when within cut-off; returns the new count."""
         d = xi - x_in[j]
         d = vec3(d[0], d[1], d[2] + shift)
         cut = ri + radius[j] + skin
         if wp.dot(d, d) < cut * cut:
-            if count < nbr_out.shape[1]:
-                nbr_out[i, count] = j
+            if count < list_new.nbr.shape[1]:
+                list_new.nbr[i, count] = j
                 zero = float_t(0.0)
                 h = vec3(zero, zero, zero)
                 ev = closed_state()
                 if wp.static(feat.friction or feat.events):
                     for k in range(old_count):
-                        if nbr_old[i, k] == j:
+                        if list_old.nbr[i, k] == j:
                             if wp.static(feat.friction):
-                                h = hist_old[i, k]
+                                h = list_old.hist[i, k]
                             if wp.static(feat.events):
-                                ev = ev_old[i, k]
-                hist_out[i, count] = h
+                                ev = list_old.events[i, k]
+                list_new.hist[i, count] = h
                 if wp.static(feat.events):
-                    ev_out[i, count] = ev
+                    list_new.events[i, count] = ev
             return count + 1
         return count
 
@@ -90,93 +88,69 @@ def make_neighbor_kernels(feat: Features):
     def build_list_grid(
         grid: wp.uint64,
         offset: int,
-        # Model:
-        radius: wp.array(dtype=float_t),
-        ball_world: wp.array(dtype=int),
-        world_length: wp.array(dtype=float_t),
+        model: T.Model,
         r_max: float_t,
         skin: float_t,
-        # Data in:
         x_in: wp.array(dtype=vec3),
         pts: wp.array(dtype=wp.vec3),
-        nbr_old: wp.array2d(dtype=int),
-        count_old: wp.array(dtype=int),
-        hist_old: wp.array2d(dtype=vec3),
-        ev_old: wp.array2d(dtype=EventState),
-        # Data out:
-        nbr_out: wp.array2d(dtype=int),
-        count_out: wp.array(dtype=int),
-        hist_out: wp.array2d(dtype=vec3),
-        ev_out: wp.array2d(dtype=EventState),
+        list_old: T.NeighborList,
+        list_new: T.NeighborList,
         x_build: wp.array(dtype=vec3),
     ):
         i = wp.tid() + offset
         xi = x_in[i]
-        ri = radius[i]
+        ri = model.radius[i]
         zero = float_t(0.0)
-        old_count = wp.min(count_old[i], nbr_old.shape[1])
+        old_count = wp.min(list_old.count[i], list_old.nbr.shape[1])
         query_r = float(ri + r_max + skin)
         count = int(0)
         p = pts[i]
-        w = ball_world[i]
+        w = model.ball_world[i]
         for j in wp.hash_grid_query(grid, p, query_r):
-            if j != i and ball_world[j] == w:
-                count = add_candidate(i, j, zero, xi, ri, skin, count, x_in, radius,
-                                      nbr_old, old_count, hist_old, nbr_out, hist_out, ev_old, ev_out)
+            if j != i and model.ball_world[j] == w:
+                count = add_candidate(i, j, zero, xi, ri, skin, count, x_in, model.radius, list_old, old_count, list_new)
         if wp.static(feat.periodic):
-            period = world_length[w]
+            period = model.world_length[w]
             reach = ri + r_max + skin
             if xi[2] < reach:
                 for j in wp.hash_grid_query(grid, p + wp.vec3(0.0, 0.0, float(period)), query_r):
-                    if j != i and ball_world[j] == w:
-                        count = add_candidate(i, j, period, xi, ri, skin, count, x_in, radius,
-                                              nbr_old, old_count, hist_old, nbr_out, hist_out, ev_old, ev_out)
+                    if j != i and model.ball_world[j] == w:
+                        count = add_candidate(i, j, period, xi, ri, skin, count, x_in, model.radius, list_old,
+                                              old_count, list_new)
             if xi[2] > period - reach:
                 for j in wp.hash_grid_query(grid, p - wp.vec3(0.0, 0.0, float(period)), query_r):
-                    if j != i and ball_world[j] == w:
-                        count = add_candidate(i, j, -period, xi, ri, skin, count, x_in, radius,
-                                              nbr_old, old_count, hist_old, nbr_out, hist_out, ev_old, ev_out)
-        count_out[i] = count
+                    if j != i and model.ball_world[j] == w:
+                        count = add_candidate(i, j, -period, xi, ri, skin, count, x_in, model.radius, list_old,
+                                              old_count, list_new)
+        list_new.count[i] = count
         x_build[i] = xi
 
     @wp.kernel(module="unique")
     def build_list_brute(
         offset: int,
-        # Model:
-        radius: wp.array(dtype=float_t),
-        ball_world: wp.array(dtype=int),
-        world_length: wp.array(dtype=float_t),
+        model: T.Model,
         skin: float_t,
-        # Data in:
         x_in: wp.array(dtype=vec3),
-        nbr_old: wp.array2d(dtype=int),
-        count_old: wp.array(dtype=int),
-        hist_old: wp.array2d(dtype=vec3),
-        ev_old: wp.array2d(dtype=EventState),
-        # Data out:
-        nbr_out: wp.array2d(dtype=int),
-        count_out: wp.array(dtype=int),
-        hist_out: wp.array2d(dtype=vec3),
-        ev_out: wp.array2d(dtype=EventState),
+        list_old: T.NeighborList,
+        list_new: T.NeighborList,
         x_build: wp.array(dtype=vec3),
     ):
         """O(N^2) list build: the oracle for the hash-grid build."""
         i = wp.tid() + offset
         xi = x_in[i]
-        ri = radius[i]
-        w = ball_world[i]
-        old_count = wp.min(count_old[i], nbr_old.shape[1])
+        ri = model.radius[i]
+        w = model.ball_world[i]
+        old_count = wp.min(list_old.count[i], list_old.nbr.shape[1])
         count = int(0)
         for j in range(x_in.shape[0]):
-            if j != i and ball_world[j] == w:
+            if j != i and model.ball_world[j] == w:
                 shift = float_t(0.0)
                 if wp.static(feat.periodic):
-                    period = world_length[w]
+                    period = model.world_length[w]
                     dz = xi[2] - x_in[j][2]
                     shift = -period * wp.floor(dz / period + float_t(0.5))
-                count = add_candidate(i, j, shift, xi, ri, skin, count, x_in, radius,
-                                      nbr_old, old_count, hist_old, nbr_out, hist_out, ev_old, ev_out)
-        count_out[i] = count
+                count = add_candidate(i, j, shift, xi, ri, skin, count, x_in, model.radius, list_old, old_count, list_new)
+        list_new.count[i] = count
         x_build[i] = xi
 
     return grid_points, build_list_grid, build_list_brute

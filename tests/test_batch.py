@@ -16,18 +16,10 @@ from warpmill.engine import Simulation
 SMALL = {"mill.radius": 0.1, "media.diameter": 0.02, "run.precision": "float64"}
 
 
-def _list_pairs(sim):
-    nb = sim.nbr[sim.nlist].numpy()
-    cnt = np.minimum(sim.nbr_count[sim.nlist].numpy(), nb.shape[1])
-    ii = np.repeat(np.arange(len(cnt)), cnt)
-    jj = nb[np.arange(nb.shape[1])[None, :] < cnt[:, None]]
-    return ii, jj
-
-
 def _check_worlds_apart(sim):
     """Per-world brute force: no list pair crosses worlds; every touching pair of one world is listed."""
     bw = sim.model.ball_world
-    ii, jj = _list_pairs(sim)
+    ii, jj = sim.neighbor_pairs()
     assert np.all(bw[ii] == bw[jj]), f"{int(np.sum(bw[ii] != bw[jj]))} list pairs join two worlds"
     listed = set(zip(ii.tolist(), jj.tolist()))
     x = sim.state_numpy()[0]

@@ -19,12 +19,13 @@ import numpy as np
 import warp as wp
 
 from warpmill.kernels.contacts import FIRST_ELEMENT_ID, SHELL_ID
-from warpmill.kernels.events import (KIND_BALL_BALL, KIND_BALL_ENDWALL, KIND_BALL_LIFTER, KIND_BALL_SHELL, Event,
-                                     EventState)
+from warpmill.kernels.events import KIND_BALL_BALL, KIND_BALL_ENDWALL, KIND_BALL_LIFTER, KIND_BALL_SHELL, Event
 from warpmill.kernels.features import Features
 from warpmill.kernels.neighbors import make_neighbor_kernels
 from warpmill.kernels.step import make_step_kernel
+from warpmill.kernels.types import make_types
 
+from . import state as st
 from .model import Model, build_model
 from .scene import Scene
 
@@ -36,6 +37,10 @@ _CALLED_ONCE: set = set()
 kernel's code on its first call; two threads making that first call at once crash the
 process (SIGSEGV in the worker, seen on the slab step kernel).  The first call of every
 kernel is therefore made from one thread, both halves in turn; later calls run in parallel."""
+
+DRAIN_EVERY = 8
+"""Steps between two drains of the ended-event buffer (at least the flag-check interval):
+the buffer is sized for what the slots can end in that many steps."""
 
 TWO_THREAD_MIN_BALLS = 6000
 """Below this many balls a second CPU thread costs more than it saves: a hand-off
@@ -100,81 +105,51 @@ class Simulation:
 
         dev = self.device
         ft, v3 = self.float_t, self.vec3
-
-        def arr(a, dtype):
-            return wp.array(np.ascontiguousarray(a), dtype=dtype, device=dev)
-
-        self.radius = arr(m.radius, ft)
-        self.mass = arr(m.mass, ft)
-        self.inv_mass = arr(1.0 / m.mass, ft)
-        self.inv_inertia = arr(1.0 / m.inertia, ft)
-        self.ball_world = arr(m.ball_world.astype(np.int32), wp.int32)
+        T = self.types = make_types(self.features)
         self.omega_np = np.zeros(m.n_worlds)  # mills start at rest (settling)
         self.theta0_np = np.zeros(m.n_worlds)
-        self.world_omega = arr(self.omega_np, wp.float64)
-        self.world_theta0 = arr(self.theta0_np, wp.float64)
-        self.world_shell_r = arr(m.world_shell_r, ft)
-        self.world_inner_r = arr(m.world_inner_r, ft)
-        self.world_length = arr(m.world_length, ft)
-        self.mat = arr(m.mat, ft)
-        self.seg_a = arr(m.seg_a if len(m.seg_a) else np.zeros((1, 3)), v3)
-        self.seg_b = arr(m.seg_b if len(m.seg_b) else np.ones((1, 3)), v3)
-        self.seg_start = arr(m.seg_start, wp.int32)
-        self.pts = arr(m.pts if len(m.pts) else np.zeros((1, 3)), v3)
-        self.pt_start = arr(m.pt_start, wp.int32)
-        self.world_origin = arr(m.world_origin, wp.vec3)
-        self.gravity = v3(*m.gravity)
+        self.dmodel = self._device_model(T)
+        """The model on the device (``kernels/types.py`` Model)."""
+        self.gravity = self.dmodel.gravity
+        self.world_origin = wp.array(m.world_origin, dtype=wp.vec3, device=dev)
 
         x0 = m.x0 if positions is None else np.asarray(positions, float).reshape(-1, 3)
         v0 = np.zeros((n, 3)) if velocities is None else np.asarray(velocities, float).reshape(-1, 3)
         w0 = np.zeros((n, 3)) if spins is None else np.asarray(spins, float).reshape(-1, 3)
-        self.x = [arr(x0, v3), wp.zeros(n, dtype=v3, device=dev)]
-        self.v = [arr(v0, v3), wp.zeros(n, dtype=v3, device=dev)]
-        self.w = [arr(w0, v3), wp.zeros(n, dtype=v3, device=dev)]
-        self.cur = 0
-        # forces and torques of the last step (double-buffered: verlet reads the previous ones)
-        self.f = [wp.zeros(n, dtype=v3, device=dev) for _ in range(2)]
-        self.t = [wp.zeros(n, dtype=v3, device=dev) for _ in range(2)]
-        self.elastic = wp.zeros(n, dtype=ft, device=dev)
-        self.acc_torque = wp.zeros(n, dtype=wp.float64, device=dev)
-        self.acc_diss_n = wp.zeros(n, dtype=wp.float64, device=dev)
-        self.acc_diss_t = wp.zeros(n, dtype=wp.float64, device=dev)
-        self.move_flag = wp.zeros(2, dtype=wp.int32, device=dev)
-        self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
+        self.state = st.new_state(T, v3, x0, v0, w0, dev)
+        """The balls now (``kernels/types.py`` State)."""
+        self.state_next = st.new_state(T, v3, x0, v0, w0, dev)
+        """The State the next step writes (then the two swap)."""
         if int(liner_slots) < 1:
             raise ValueError(f"liner_slots = {liner_slots}: must be >= 1")
         self.n_slots = int(liner_slots) if self.features.liner_slots else 1
-        self.wall_id = wp.full((n, self.n_slots), -1, dtype=wp.int32, device=dev)
-        self.wall_hist = wp.zeros((n, self.n_slots), dtype=v3, device=dev)
-        self.x_build = wp.zeros(n, dtype=v3, device=dev)
-        self.nbr_cap = nbr_capacity or (8 if self.features.dim == 2 else 16)
-        self.nbr = [wp.zeros((n, self.nbr_cap), dtype=wp.int32, device=dev) for _ in range(2)]
-        self.nbr_hist = [wp.zeros((n, self.nbr_cap), dtype=v3, device=dev) for _ in range(2)]
-        self.nbr_count = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
-        ev_shape = (n, self.nbr_cap) if self.features.events else (1, 1)
-        self.ev_nbr = [self._closed_events(ev_shape) for _ in range(2)]
-        self.ev_wall = self._closed_events((n, self.n_slots) if self.features.events else (1, 1))
-        self.drain_every = 8
-        self.ev_count = wp.zeros(2, dtype=wp.int32, device=dev)
-        self.ev_buf = wp.zeros((2, 1), dtype=Event, device=dev)
+        ev = self.features.events
+        self.walls = st.new_wall_contacts(T, v3, n, self.n_slots, ev, dev)
+        """Liner contact slots and the positions of the last list build (WallContacts)."""
+        self.nbr_cap = nbr_capacity or st.NEIGHBOR_CAPACITY[self.features.dim]
+        self.lists = [st.new_neighbor_list(T, v3, n, self.nbr_cap, ev, dev) for _ in range(2)]
+        """Two Verlet lists (NeighborList): a rebuild reads one and writes the other."""
+        self.nlist = 0
+        """Index of the current list in ``lists``."""
+        self.acc = st.new_accumulators(T, ft, n, dev)
+        """Accumulators, flags and the ended-event buffer (Accumulators)."""
+        self.drain_every = DRAIN_EVERY
         self._size_event_buffer()
         self.events: list[np.ndarray] = []
-        self.nlist = 0
         self.n_rebuilds = 0
         self.launch_counts = Counter()
         self.n_slot_overflows = 0
         self.r_max = float(m.radius.max())
-        cell = 2.0 * self.r_max + m.skin
         self.grid = wp.HashGrid(*m.grid_dims, device=dev)
-        self.grid_cell = cell
+        self.grid_cell = 2.0 * self.r_max + m.skin
         self.grid_pts = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.k_grid_points, self.k_build_grid, self.k_build_brute = make_neighbor_kernels(self.features)
         self.k_step = make_step_kernel(self.features)
         self.ball_world_np = m.ball_world
         self.mass_world = np.bincount(m.ball_world, weights=m.mass, minlength=m.n_worlds)
         self._launches = {}
-        self._move_np = self.move_flag.numpy() if self.device.is_cpu else None
-        self._overflow_np = self.overflow.numpy() if self.device.is_cpu else None
+        self._move_np = self.acc.move_flag.numpy() if self.device.is_cpu else None
+        self._overflow_np = self.acc.overflow.numpy() if self.device.is_cpu else None
         self._since_check = 0
         self.lazy_flags = (not self.device.is_cpu) if lazy_flags is None else bool(lazy_flags)
         self._set_check_interval()
@@ -187,13 +162,57 @@ class Simulation:
                                      "(allowed 1 %); move them apart or pass overlaps='resolve'")
                 self.relax_overlaps()
 
+    def _device_model(self, T):
+        m = self.model
+        ft, v3, dev = self.float_t, self.vec3, self.device
+
+        def arr(a, dtype):
+            return wp.array(np.ascontiguousarray(a), dtype=dtype, device=dev)
+
+        d = T.Model()
+        d.dt = ft(m.dt)
+        d.gravity = v3(*m.gravity)
+        d.radius = arr(m.radius, ft)
+        d.mass = arr(m.mass, ft)
+        d.inv_mass = arr(1.0 / m.mass, ft)
+        d.inv_inertia = arr(1.0 / m.inertia, ft)
+        d.ball_world = arr(m.ball_world.astype(np.int32), wp.int32)
+        d.world_omega = arr(self.omega_np, wp.float64)
+        d.world_theta0 = arr(self.theta0_np, wp.float64)
+        d.world_shell_r = arr(m.world_shell_r, ft)
+        d.world_inner_r = arr(m.world_inner_r, ft)
+        d.world_length = arr(m.world_length, ft)
+        mats = np.zeros(len(m.mat), dtype=T.Material.numpy_dtype())
+        for k, name in enumerate(("k_n", "k_s", "zeta", "mu", "clip")):
+            mats[name] = m.mat[:, k]
+        d.material = wp.array(mats, dtype=T.Material, device=dev)
+        d.seg_a = arr(m.seg_a if len(m.seg_a) else np.zeros((1, 3)), v3)
+        d.seg_b = arr(m.seg_b if len(m.seg_b) else np.ones((1, 3)), v3)
+        d.seg_start = arr(m.seg_start, wp.int32)
+        d.pts = arr(m.pts if len(m.pts) else np.zeros((1, 3)), v3)
+        d.pt_start = arr(m.pt_start, wp.int32)
+        return d
+
+    # ------------------------------------------------------------------ read-out of the list
+    def neighbor_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The Verlet list now as two index arrays (i, j): ball j is in ball i's row."""
+        lst = self.lists[self.nlist]
+        nb = lst.nbr.numpy()
+        cnt = np.minimum(lst.count.numpy(), nb.shape[1])
+        ii = np.repeat(np.arange(len(cnt)), cnt)
+        jj = nb[np.arange(nb.shape[1])[None, :] < cnt[:, None]]
+        return ii, jj
+
+    def pair_springs(self) -> dict:
+        """Tangential springs of the listed pairs [m]: {(i, j): spring on ball i's side}."""
+        lst = self.lists[self.nlist]
+        nb, cnt, h = lst.nbr.numpy(), lst.count.numpy(), lst.hist.numpy().astype(np.float64)
+        return {(i, int(nb[i, k])): h[i, k] for i in range(len(cnt)) for k in range(min(cnt[i], nb.shape[1]))}
+
     def max_overlap(self) -> float:
         """Largest ball-ball overlap now, as a fraction of the pair's mean diameter."""
         x = self.state_numpy()[0]
-        nb = self.nbr[self.nlist].numpy()
-        cnt = np.minimum(self.nbr_count[self.nlist].numpy(), nb.shape[1])
-        ii = np.repeat(np.arange(len(cnt)), cnt)
-        jj = nb[np.arange(nb.shape[1])[None, :] < cnt[:, None]]
+        ii, jj = self.neighbor_pairs()
         if not len(ii):
             return 0.0
         d = x[ii] - x[jj]
@@ -213,8 +232,8 @@ class Simulation:
         while steps < max_steps:
             self.step(10)
             steps += 10
-            self.v[self.cur].assign(zero)
-            self.w[self.cur].assign(zero)
+            self.state.v.assign(zero)
+            self.state.w.assign(zero)
             if steps % 200 == 0 and self.max_overlap() < target:
                 break
         self.take_accumulators()
@@ -223,7 +242,7 @@ class Simulation:
         self.set_omega(omega)
         self.step_index, self.time = 0, 0.0
         self.theta0_np = theta0
-        self.world_theta0.assign(theta0)
+        self.dmodel.world_theta0.assign(theta0)
         return steps
 
     def kernel_report(self) -> dict:
@@ -235,19 +254,14 @@ class Simulation:
     @property
     def force(self):
         """Total force on each ball in the last step [N] (contacts and gravity)."""
-        return self.f[self.cur]
+        return self.state.f
 
     @property
     def torque(self):
         """Contact torque on each ball in the last step [N m]."""
-        return self.t[self.cur]
+        return self.state.t
 
     # ------------------------------------------------------------------ events
-    def _closed_events(self, shape):
-        a = np.zeros(shape, dtype=EventState.numpy_dtype())
-        a["t0"] = -1.0
-        return wp.array(a, dtype=EventState, device=self.device)
-
     def _size_event_buffer(self):
         """Room for every event the slots can end between two drains: a slot ends at
         most one event per two steps, so the buffer cannot overflow."""
@@ -255,23 +269,23 @@ class Simulation:
             return
         n = self.model.n_balls
         per_thread = n * (self.nbr_cap + self.n_slots) * ((self.drain_every + 1) // 2 + 1)
-        if self.ev_buf.shape[1] < per_thread:
+        if self.acc.ev_buf.shape[1] < per_thread:
             self.drain_events()
-            self.ev_buf = wp.zeros((2, per_thread), dtype=Event, device=self.device)
+            self.acc.ev_buf = wp.zeros((2, per_thread), dtype=Event, device=self.device)
             self._launches = {}
 
     def drain_events(self):
         """Move the events ended since the last drain to ``self.events``."""
         if not self.features.events:
             return
-        counts = self.ev_count.numpy()
+        counts = self.acc.ev_count.numpy()
         if counts.any():
-            cap = self.ev_buf.shape[1]
+            cap = self.acc.ev_buf.shape[1]
             if counts.max() > cap:  # cannot happen by the sizing above; never drop silently
                 raise RuntimeError(f"collision event buffer overflow ({counts.max()} > {cap})")
-            buf = self.ev_buf.numpy()
+            buf = self.acc.ev_buf.numpy()
             self.events.extend(buf[s, : counts[s]].copy() for s in range(2) if counts[s])
-            self.ev_count.zero_()
+            self.acc.ev_count.zero_()
 
     def take_events(self, close_open: bool = False) -> np.ndarray:
         """Events recorded so far (structured array: kind, world, i, j, t0, t1, e_imp,
@@ -288,31 +302,25 @@ class Simulation:
 
     def open_events(self) -> np.ndarray:
         """The events in progress (not removed), closed at the current time."""
-        rows = []
-        bw = self.ball_world_np
-        nb = self.nbr[self.nlist].numpy()
-        st = self.ev_nbr[self.nlist].numpy()
-        live = np.arange(nb.shape[1])[None, :] < self.nbr_count[self.nlist].numpy()[:, None]
-        ii, kk = np.nonzero((st["t0"] >= 0) & live)
-        ev = np.zeros(len(ii), dtype=Event.numpy_dtype())
-        ev["kind"] = KIND_BALL_BALL
-        ev["i"], ev["j"] = ii, nb[ii, kk]
-        for f in ("t0", "e_imp", "dn", "dt"):
-            ev[f] = st[f][ii, kk]
-        rows.append(ev)
-        sw = self.ev_wall.numpy()
-        ids = self.wall_id.numpy()
+        def rows(kind, ii, jj, state, kk):
+            ev = np.zeros(len(ii), dtype=Event.numpy_dtype())
+            ev["kind"], ev["i"], ev["j"] = kind, ii, jj
+            for f in ("t0", "e_imp", "dn", "dt"):
+                ev[f] = state[f][ii, kk]
+            return ev
+
+        lst = self.lists[self.nlist]
+        nb, sb = lst.nbr.numpy(), lst.events.numpy()
+        live = np.arange(nb.shape[1])[None, :] < lst.count.numpy()[:, None]
+        ii, kk = np.nonzero((sb["t0"] >= 0) & live)
+        ball = rows(KIND_BALL_BALL, ii, nb[ii, kk], sb, kk)
+        sw, ids = self.walls.events.numpy(), self.walls.wall_id.numpy()
         ii, kk = np.nonzero((ids >= 0) & (sw["t0"] >= 0))
-        ev = np.zeros(len(ii), dtype=Event.numpy_dtype())
         elem = ids[ii, kk]
-        ev["kind"] = np.where(elem == SHELL_ID, KIND_BALL_SHELL,
-                              np.where(elem < FIRST_ELEMENT_ID, KIND_BALL_ENDWALL, KIND_BALL_LIFTER))
-        ev["i"], ev["j"] = ii, elem
-        for f in ("t0", "e_imp", "dn", "dt"):
-            ev[f] = sw[f][ii, kk]
-        rows.append(ev)
-        out = np.concatenate(rows)
-        out["world"] = bw[out["i"]]
+        kind = np.where(elem == SHELL_ID, KIND_BALL_SHELL,
+                        np.where(elem < FIRST_ELEMENT_ID, KIND_BALL_ENDWALL, KIND_BALL_LIFTER))
+        out = np.concatenate([ball, rows(kind, ii, elem, sw, kk)])
+        out["world"] = self.ball_world_np[out["i"]]
         out["t1"] = self.time
         return out
 
@@ -338,98 +346,63 @@ class Simulation:
         """Rebuild the Verlet list from the current positions, carrying histories."""
         m = self.model
         ft = self.float_t
-        old = self.nlist
-        new = 1 - old
-        x = self.x[self.cur]
+        x = self.state.x
         while True:
+            old, new = self.lists[self.nlist], self.lists[1 - self.nlist]
             if self.neighbor == "grid":
-                wp.launch(self.k_grid_points, dim=m.n_balls,
-                          inputs=[x, self.ball_world, self.world_origin, self.grid_pts], device=self.device)
+                wp.launch(self.k_grid_points, dim=m.n_balls, device=self.device,
+                          inputs=[x, self.dmodel.ball_world, self.world_origin, self.grid_pts])
                 self.grid.build(self.grid_pts, self.grid_cell)
                 self.launch_counts["grid_points"] += 1
                 self.launch_counts["hash_grid_build"] += 1
+                kernel = self.k_build_grid
 
                 def launch(off, cnt, slot):
                     self.launch_counts["build_list_grid"] += 1
                     wp.launch(self.k_build_grid, dim=cnt, device=self.device, inputs=[
-                        self.grid.id, off, self.radius, self.ball_world, self.world_length, ft(self.r_max),
-                        ft(m.skin), x, self.grid_pts, self.nbr[old], self.nbr_count[old], self.nbr_hist[old],
-                        self.ev_nbr[old], self.nbr[new], self.nbr_count[new], self.nbr_hist[new],
-                        self.ev_nbr[new], self.x_build])
+                        self.grid.id, off, self.dmodel, ft(self.r_max), ft(m.skin), x, self.grid_pts, old, new,
+                        self.walls.x_build])
             else:
+                kernel = self.k_build_brute
+
                 def launch(off, cnt, slot):
                     self.launch_counts["build_list_brute"] += 1
                     wp.launch(self.k_build_brute, dim=cnt, device=self.device, inputs=[
-                        off, self.radius, self.ball_world, self.world_length, ft(m.skin), x,
-                        self.nbr[old], self.nbr_count[old], self.nbr_hist[old], self.ev_nbr[old],
-                        self.nbr[new], self.nbr_count[new], self.nbr_hist[new], self.ev_nbr[new],
-                        self.x_build])
-            self._split(launch, self.k_build_grid if self.neighbor == "grid" else self.k_build_brute)
-            max_count = int(self.nbr_count[new].numpy().max()) if m.n_balls else 0
+                        off, self.dmodel, ft(m.skin), x, old, new, self.walls.x_build])
+            self._split(launch, kernel)
+            max_count = int(new.count.numpy().max()) if m.n_balls else 0
             if max_count <= self.nbr_cap:
                 break
-            # overflow: grow both buffers (old keeps its rows), then build again
+            # overflow: grow both lists (the old keeps its rows), then build again
             self._grow_neighbors(max_count + 4)
-        self.nlist = new
+        self.nlist = 1 - self.nlist
         self.n_rebuilds += 1
 
     def _grow_neighbors(self, cap: int):
-        n = self.model.n_balls
-        for b in range(2):
-            old_cap = self.nbr[b].shape[1]
-            nb = wp.array(np.pad(self.nbr[b].numpy(), ((0, 0), (0, cap - old_cap))), dtype=wp.int32,
-                          device=self.device)
-            nh = wp.array(np.pad(self.nbr_hist[b].numpy(), ((0, 0), (0, cap - old_cap), (0, 0))),
-                          dtype=self.vec3, device=self.device)
-            self.nbr[b], self.nbr_hist[b] = nb, nh
-            if self.features.events:
-                ev = np.zeros((n, cap), dtype=EventState.numpy_dtype())
-                ev["t0"] = -1.0
-                ev[:, :old_cap] = self.ev_nbr[b].numpy()
-                self.ev_nbr[b] = wp.array(ev, dtype=EventState, device=self.device)
+        for lst in self.lists:
+            st.grow_neighbor_list(lst, cap, self.vec3, self.features.events)
         self.nbr_cap = cap
         self._size_event_buffer()
         self._launches = {}
 
     def _grow_slots(self):
-        k = self.n_slots * 2
-        ids = np.full((self.model.n_balls, k), -1, dtype=np.int32)
-        hist = np.zeros((self.model.n_balls, k, 3))
-        ids[:, : self.n_slots] = self.wall_id.numpy()
-        hist[:, : self.n_slots] = self.wall_hist.numpy()
-        self.wall_id = wp.array(ids, dtype=wp.int32, device=self.device)
-        self.wall_hist = wp.array(hist, dtype=self.vec3, device=self.device)
-        if self.features.events:
-            ev = np.zeros((self.model.n_balls, k), dtype=EventState.numpy_dtype())
-            ev["t0"] = -1.0
-            ev[:, : self.n_slots] = self.ev_wall.numpy()
-            self.ev_wall = wp.array(ev, dtype=EventState, device=self.device)
-        self.n_slots = k
+        self.n_slots *= 2
+        st.grow_wall_contacts(self.walls, self.n_slots, self.vec3, self.features.events)
         self._size_event_buffer()
         self._launches = {}
 
-    def _step_launch(self, a: int, lst: int, off: int, cnt: int, slot: int):
-        """A recorded launch of the step kernel for buffers (a -> 1-a) and list lst;
-        recorded once, replayed with a new step index (cheap on the CPU)."""
-        key = (a, lst, off, cnt, slot)
+    def _step_launch(self, lst: int, off: int, cnt: int, slot: int):
+        """A recorded launch of the step kernel from the current State to the other, with
+        list ``lst``; recorded once, replayed with a new step index (cheap on the CPU)."""
+        key = (id(self.state), lst, off, cnt, slot)
         cmd = self._launches.get(key)
         if cmd is None:
-            ft = self.float_t
-            b = 1 - a
+            s_in, s_out = (self.state, self.state_next)
             cmd = wp.launch(self.k_step, dim=cnt, device=self.device, record_cmd=True, inputs=[
-                off, slot, self.step_index, ft(self.dt), ft(self.trigger), self.gravity,
-                self.radius, self.mass, self.inv_mass, self.inv_inertia, self.ball_world,
-                self.world_omega, self.world_theta0, self.world_shell_r, self.world_inner_r,
-                self.world_length, self.mat, self.seg_a, self.seg_b, self.seg_start, self.pts,
-                self.pt_start,
-                self.x[a], self.v[a], self.w[a], self.f[a], self.t[a], self.nbr[lst], self.nbr_count[lst],
-                self.x_build,
-                self.nbr_hist[lst], self.wall_id, self.wall_hist, self.acc_torque, self.acc_diss_n,
-                self.acc_diss_t, self.ev_nbr[lst], self.ev_wall, self.ev_buf, self.ev_count,
-                self.x[b], self.v[b], self.w[b], self.f[b], self.t[b], self.elastic,
-                self.move_flag, self.overflow])
+                off, slot, self.step_index, self.float_t(self.trigger), self.dmodel, s_in, self.lists[lst],
+                self.walls, self.acc, s_out])
             self._launches[key] = cmd
-        cmd.set_param_at_index(2, self.step_index)
+        cmd.set_param_by_name("step_index", self.step_index)
         cmd.launch()
         self.launch_counts["step"] += 1
 
@@ -454,7 +427,7 @@ class Simulation:
             self.trigger = 0.5 * m.skin
         self.check_every = k
         if self.features.events:
-            self.drain_every = max(8, k)
+            self.drain_every = max(DRAIN_EVERY, k)
             self._size_event_buffer()
         self._launches = {}
 
@@ -462,24 +435,24 @@ class Simulation:
         """Advance n_steps time steps."""
         cpu = self.device.is_cpu
         for _ in range(n_steps):
-            a, lst = self.cur, self.nlist
-            self._split(lambda off, cnt, slot: self._step_launch(a, lst, off, cnt, slot), self.k_step)
-            self.cur = 1 - a
+            lst = self.nlist
+            self._split(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step)
+            self.state, self.state_next = self.state_next, self.state
             self.step_index += 1
             self.time += self.dt
             self._since_check += 1
             if self._since_check < self.check_every:
                 continue
             self._since_check = 0
-            flags = self._move_np if cpu else self.move_flag.numpy()
+            flags = self._move_np if cpu else self.acc.move_flag.numpy()
             if flags.any():
                 if cpu:
                     self._move_np[:] = 0
                 else:
-                    self.move_flag.zero_()
+                    self.acc.move_flag.zero_()
                 self.build_neighbors()
-            if self.features.liner_slots and (self._overflow_np if cpu else self.overflow.numpy()).any():
-                self.overflow.zero_()
+            if self.features.liner_slots and (self._overflow_np if cpu else self.acc.overflow.numpy()).any():
+                self.acc.overflow.zero_()
                 self.n_slot_overflows += 1
                 self._grow_slots()
             if self.features.events and self.step_index % self.drain_every < self.check_every:
@@ -493,10 +466,10 @@ class Simulation:
         theta_now = self.liner_angle()
         self.theta0_np = theta_now - omega * self.dt * self.step_index
         self.omega_np = omega
-        self.world_omega.assign(self.omega_np)
+        self.dmodel.world_omega.assign(self.omega_np)
         if self.lazy_flags:
             self._set_check_interval()
-        self.world_theta0.assign(self.theta0_np)
+        self.dmodel.world_theta0.assign(self.theta0_np)
 
     def liner_angle(self) -> np.ndarray:
         """Liner angle about +z [rad] per world at the current step."""
@@ -505,18 +478,17 @@ class Simulation:
     # ------------------------------------------------------------------ read-out
     def state_numpy(self):
         """(positions, velocities, spins) as float64 numpy arrays, shape (n, 3)."""
-        c = self.cur
-        return (self.x[c].numpy().astype(np.float64), self.v[c].numpy().astype(np.float64),
-                self.w[c].numpy().astype(np.float64))
+        s = self.state
+        return (s.x.numpy().astype(np.float64), s.v.numpy().astype(np.float64), s.w.numpy().astype(np.float64))
 
     def take_accumulators(self):
         """Per-world sums of the accumulators since the last call, then reset:
         (liner torque impulse [N m s], normal dissipation [J], tangential dissipation [J])."""
         nw = self.model.n_worlds
         bw = self.ball_world_np
-        out = tuple(np.bincount(bw, weights=a.numpy(), minlength=nw)
-                    for a in (self.acc_torque, self.acc_diss_n, self.acc_diss_t))
-        for a in (self.acc_torque, self.acc_diss_n, self.acc_diss_t):
+        arrays = (self.acc.torque, self.acc.diss_n, self.acc.diss_t)
+        out = tuple(np.bincount(bw, weights=a.numpy(), minlength=nw) for a in arrays)
+        for a in arrays:
             a.zero_()
         return out
 
@@ -529,7 +501,7 @@ class Simulation:
         nw = m.n_worlds
         ke = 0.5 * m.mass * np.einsum("ij,ij->i", v, v) + 0.5 * m.inertia * np.einsum("ij,ij->i", w, w)
         pe = -m.mass * (x @ m.gravity)
-        el = self.elastic.numpy().astype(np.float64)
+        el = self.acc.elastic.numpy().astype(np.float64)
         return (np.bincount(bw, weights=ke, minlength=nw), np.bincount(bw, weights=pe, minlength=nw),
                 np.bincount(bw, weights=el, minlength=nw))
 

@@ -1,0 +1,102 @@
+"""Allocation and growth of the engine's evolving data (the structs of ``kernels/types.py``).
+
+``State`` (positions, velocities, spins, forces), ``NeighborList`` (Verlet list
+with its tangential springs and open events), ``WallContacts`` (the liner
+contact slots) and ``Accumulators`` (sums the host reads back).  Growing a
+list or the slots keeps every row's contacts and histories.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from warpmill.kernels.events import Event, EventState
+from warpmill.kernels.types import Types
+
+NEIGHBOR_CAPACITY = {2: 8, 3: 16}
+"""Initial Verlet-list row capacity by dimension: a disc of a dense mono-size charge has
+6 touching neighbours and a sphere 12, plus the few within the skin; a row that
+overflows is grown (never dropped), so this is a starting size, not a limit."""
+
+LINER_SLOTS = 4
+"""Initial liner contacts a ball keeps with their histories: rarely more than the shell,
+a lifter face and an end wall at once; a full row grows x2 after the step that overflowed it."""
+
+
+def _closed_events(shape, device):
+    a = np.zeros(shape, dtype=EventState.numpy_dtype())
+    a["t0"] = -1.0
+    return wp.array(a, dtype=EventState, device=device)
+
+
+def _padded(a: wp.array, cols: int, fill, dtype):
+    """Copy of a 2D array with its rows padded to ``cols`` (old columns kept)."""
+    old = a.numpy()
+    pad = np.full((old.shape[0], cols) + old.shape[2:], fill, dtype=old.dtype)
+    if old.dtype.names:
+        pad[:] = fill
+    pad[:, : old.shape[1]] = old
+    return wp.array(pad, dtype=dtype, device=a.device)
+
+
+def new_state(T: Types, vec3, x, v, w, device):
+    s = T.State()
+    n = len(x)
+    s.x = wp.array(np.ascontiguousarray(x), dtype=vec3, device=device)
+    s.v = wp.array(np.ascontiguousarray(v), dtype=vec3, device=device)
+    s.w = wp.array(np.ascontiguousarray(w), dtype=vec3, device=device)
+    s.f = wp.zeros(n, dtype=vec3, device=device)
+    s.t = wp.zeros(n, dtype=vec3, device=device)
+    return s
+
+
+def new_neighbor_list(T: Types, vec3, n: int, cap: int, events: bool, device):
+    lst = T.NeighborList()
+    lst.nbr = wp.zeros((n, cap), dtype=wp.int32, device=device)
+    lst.count = wp.zeros(n, dtype=wp.int32, device=device)
+    lst.hist = wp.zeros((n, cap), dtype=vec3, device=device)
+    lst.events = _closed_events((n, cap) if events else (1, 1), device)
+    return lst
+
+
+def grow_neighbor_list(lst, cap: int, vec3, events: bool):
+    """Rows widened to ``cap``, partners, springs and open events kept."""
+    lst.nbr = _padded(lst.nbr, cap, 0, wp.int32)
+    lst.hist = _padded(lst.hist, cap, 0.0, vec3)
+    if events:
+        closed = np.zeros((), dtype=EventState.numpy_dtype())
+        closed["t0"] = -1.0
+        lst.events = _padded(lst.events, cap, closed, EventState)
+
+
+def new_wall_contacts(T: Types, vec3, n: int, slots: int, events: bool, device):
+    walls = T.WallContacts()
+    walls.wall_id = wp.full((n, slots), -1, dtype=wp.int32, device=device)
+    walls.wall_hist = wp.zeros((n, slots), dtype=vec3, device=device)
+    walls.events = _closed_events((n, slots) if events else (1, 1), device)
+    walls.x_build = wp.zeros(n, dtype=vec3, device=device)
+    return walls
+
+
+def grow_wall_contacts(walls, slots: int, vec3, events: bool):
+    """Slots widened to ``slots``, elements, springs and open events kept."""
+    walls.wall_id = _padded(walls.wall_id, slots, -1, wp.int32)
+    walls.wall_hist = _padded(walls.wall_hist, slots, 0.0, vec3)
+    if events:
+        closed = np.zeros((), dtype=EventState.numpy_dtype())
+        closed["t0"] = -1.0
+        walls.events = _padded(walls.events, slots, closed, EventState)
+
+
+def new_accumulators(T: Types, float_t, n: int, device):
+    acc = T.Accumulators()
+    acc.torque = wp.zeros(n, dtype=wp.float64, device=device)
+    acc.diss_n = wp.zeros(n, dtype=wp.float64, device=device)
+    acc.diss_t = wp.zeros(n, dtype=wp.float64, device=device)
+    acc.elastic = wp.zeros(n, dtype=float_t, device=device)
+    acc.move_flag = wp.zeros(2, dtype=wp.int32, device=device)
+    acc.overflow = wp.zeros(2, dtype=wp.int32, device=device)
+    acc.ev_buf = wp.zeros((2, 1), dtype=Event, device=device)
+    acc.ev_count = wp.zeros(2, dtype=wp.int32, device=device)
+    return acc
