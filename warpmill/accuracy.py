@@ -116,7 +116,7 @@ def _impacts(sim, gap0, r, speed, tc, n0, row):
     g_prev = gap0.copy()
     for k in range(int(20 * tc / dt) + n0 + 50):
         _timed_step(sim, 1, row)
-        p = sim.x[sim.cur].numpy().astype(np.float64)
+        p = sim.state.x.numpy().astype(np.float64)
         if not np.isfinite(p).all():
             raise Unstable(f"non-finite positions at step {k + 1}")
         g = p[1::2, 0] - p[0::2, 0] - 2 * r
@@ -130,7 +130,7 @@ def _impacts(sim, gap0, r, speed, tc, n0, row):
     if np.isnan(t_out).any():
         raise Unstable("a contact did not end within 20 t_c")
     _timed_step(sim, 2, row)  # free flight: the velocities are final
-    vel = sim.v[sim.cur].numpy().astype(np.float64)
+    vel = sim.state.v.numpy().astype(np.float64)
     e_num = (vel[1::2, 0] - vel[0::2, 0]) / (2 * speed)  # separation / approach speed
     if not np.isfinite(e_num).all() or e_num.max() > 1.0:
         raise Unstable(f"restitution {e_num.max():.4g} > 1: the impact gained energy")
