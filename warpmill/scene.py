@@ -168,7 +168,23 @@ _DIMS = ("height", "top_width", "bottom_width", "face_angle")
 # ----------------------------------------------------------------------------- the scene
 @dataclass
 class Scene:
-    """A whole mill run; see the section dataclasses for fields, units and ranges."""
+    """A whole mill run; see the section dataclasses for fields, units and ranges.
+
+    Example::
+
+        >>> import warpmill
+        >>> scene = warpmill.Scene()                 # every field at its default: the reference mill
+        >>> scene == warpmill.default_scene()
+        True
+        >>> scene.mill.speed_percent_critical = 90   # the sections are dataclasses; validate() checks them
+        >>> scene.media.diameter = 0.02
+        >>> round(scene.validate().percent_critical()), scene.time_step() < scene.contact_time() / 10
+        (90, True)
+        >>> scene.with_overrides(["domain.dimension=3d"]).domain.dimension    # a changed, validated copy
+        '3d'
+        >>> print(scene.to_toml().splitlines()[2])   # its scene file: warpmill.load_scene(path) reads it
+        [mill]
+    """
 
     mill: Mill = field(default_factory=Mill)
     liner: Liner = field(default_factory=Liner)
