@@ -7,6 +7,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python < 3.11
+    import tomli as tomllib
+
 from warpmill.scene import (PROFILES, Domain, Liner, Materials, Media, Mill, PairMaterial, Run, Scene,
                             SceneError, Time, default_scene)
 
@@ -37,9 +42,15 @@ def test_defaults_are_the_reference_mill():
     assert s.max_diameter() == s.min_diameter() == 0.03
 
 
+def _nc(D=0.4, d=0.03, g=9.81):
+    """Critical speed [rpm] from omega_c^2 (R - r) = g (42.3 / sqrt(D - d) at g = 9.81, to 0.01 %)."""
+    return math.sqrt(g / ((D - d) / 2)) * 60 / (2 * math.pi)
+
+
 def test_critical_speed_and_drive():
     s = default_scene()
-    nc = 42.3 / math.sqrt(0.4 - 0.03)
+    nc = _nc()
+    assert nc == pytest.approx(42.3 / math.sqrt(0.4 - 0.03), rel=1e-3)
     assert s.critical_speed_rpm() == pytest.approx(nc, rel=1e-12)
     assert s.speed_rpm() == pytest.approx(0.75 * nc, rel=1e-12)
     assert s.percent_critical() == pytest.approx(75.0, rel=1e-12)
@@ -53,7 +64,7 @@ def test_critical_speed_and_drive():
 def test_rpm_takes_precedence_and_percent_follows():
     s = Scene(mill=Mill(speed_rpm=40.0)).validate()
     assert s.speed_rpm() == 40.0
-    assert s.percent_critical() == pytest.approx(100 * 40.0 / (42.3 / math.sqrt(0.37)))
+    assert s.percent_critical() == pytest.approx(100 * 40.0 / _nc())
     assert "speed_percent_critical" not in s.to_dict()["mill"]
 
 
@@ -82,6 +93,32 @@ def test_named_profiles_fill_dimensions():
     assert PROFILES["75"] == (0.015, 0.003, 0.020, 75.0) and PROFILES["90"] == (0.015, 0.020, 0.020, 90.0)
     c = Liner(profile="custom", height=0.01, top_width=0.0, bottom_width=0.02, face_angle=60.0)
     assert c.dimensions() == (0.01, 0.0, 0.02, 60.0)
+
+
+@pytest.mark.parametrize("liner, field", [
+    ('profile = "45"\nheight = 0.02', "height"),
+    ('profile = "75"\nface_angle = 60.0', "face_angle"),
+    ('profile = "90"\ntop_width = 0.01\nbottom_width = 0.02', "top_width"),
+    ("face_angle = 60.0", "face_angle"),  # the default profile is "45"
+])
+def test_scene_file_refuses_a_named_profile_with_other_dimensions(tmp_path, liner, field):
+    p = tmp_path / "scene.toml"
+    p.write_text(f"[liner]\n{liner}\n")
+    with pytest.raises(SceneError) as e:
+        Scene.from_toml(p)
+    msg = str(e.value)
+    assert f"liner.{field} = " in msg and "liner.profile = " in msg and "custom" in msg, msg
+    with pytest.raises(SceneError, match=f"liner.{field}"):
+        Scene.from_dict({"liner": tomllib.loads(liner)})
+
+
+def test_scene_file_with_a_profile_and_its_own_dimensions_loads(tmp_path):
+    p = tmp_path / "scene.toml"
+    p.write_text('[liner]\nprofile = "75"\nheight = 0.015\ntop_width = 0.003\nbottom_width = 0.02\n'
+                 "face_angle = 75\n")  # what to_toml writes: the profile's own values
+    assert Scene.from_toml(p).liner.dimensions() == PROFILES["75"]
+    p.write_text('[liner]\nprofile = "custom"\nheight = 0.02\nface_angle = 60.0\n')
+    assert Scene.from_toml(p).liner.dimensions() == (0.02, 0.003, 0.033, 60.0)
 
 
 def test_slab_thickness_default():

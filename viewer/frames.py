@@ -30,6 +30,7 @@ import numpy as np
 
 from warpmill.fill import slice_thickness
 from warpmill.geometry import build_liner
+from warpmill.plan import plan as make_plan
 from warpmill.scene import Scene, SceneError
 
 from .overlay import Overlay, compute_overlay, no_overlay
@@ -198,11 +199,8 @@ class LiveSource:
         self.sim = Simulation(scene)
         self.info = MillInfo.from_scene(scene, self.sim.model.radius)
         self.probe = Probe(self.sim)
-        dt = self.sim.dt
-        self.settle_steps = int(math.ceil(scene.time.settle / dt))
-        self.sample_every = max(1, int(round(scene.time.sample_interval / dt)))
-        self.frame_every = max(1, int(round(scene.time.frame_interval / dt)))
-        self.rotating = self.settle_steps == 0
+        self.plan = make_plan(scene, self.sim.dt)  # the steps of warpmill.run.run, without an end
+        self.rotating = self.plan.settle_steps == 0
         if self.rotating:
             self._start_rotation()
         self.revolutions = 0.0
@@ -301,29 +299,24 @@ class LiveSource:
             raise
 
     def _advance(self):
-        """One chunk of steps, up to the next sample, frame or phase boundary."""
-        sim = self.sim
-        k = sim.step_index
-        if not self.rotating:  # settling: no samples (start-up), chunks of ~one sample interval
-            n = min(self.settle_steps - k, self.sample_every)
-        else:
-            k -= self.settle_steps
-            n = min(self.sample_every - k % self.sample_every, self.frame_every - k % self.frame_every)
+        """One chunk of steps of the plan, up to its next sample, frame or phase boundary."""
+        sim, plan = self.sim, self.plan
+        n = plan.chunk(sim.step_index, end=None)
         sim.step(n)
         if self.rotating:
             self.revolutions += n * sim.dt * abs(float(sim.omega_np[0])) / (2.0 * math.pi)
-        if not self.rotating:
-            if sim.step_index >= self.settle_steps:
+        if not self.rotating:  # settling: no samples (start-up)
+            if sim.step_index >= plan.settle_steps:
                 self._start_rotation()
             self._publish()
             return
-        k = sim.step_index - self.settle_steps
-        if k % self.sample_every == 0:
+        k = sim.step_index
+        if plan.is_sample(k):
             row = self.probe.sample()
             self.probe.rows.clear()  # the rolling means below are all the viewer keeps
             s = self.info.world_scale
             self._power_rows.append((sim.time, *(float(row["power_" + r][0]) * s for r in ROUTES)))
-        if k % self.frame_every == 0:
+        if plan.is_frame(k):
             x, v, _ = sim.state_numpy()
             with self._lock:
                 self._window.append((sim.time, x, v, float(sim.omega_np[0])))

@@ -2,7 +2,10 @@
 
 Data flows scene -> model (this file) -> state stepped by the engine.  A single
 mill is a batch of one world.  Worlds of one batch share the dimension, the
-precision and the time step; each has its own speed, liner, materials and balls.
+precision, the integrator and gravity (``warpmill.plan.KERNEL_SHARED``; a mix is
+refused) and step at the smallest of their time steps (``run`` and the sweep ask
+for one time step, ``warpmill.plan``); each has its own speed, liner, materials
+and balls.
 
 Frames: the mill axis is z; x to the right, y up; "cw" turns clockwise seen from
 +z (the feed end), so its angular velocity about +z is negative.
@@ -20,7 +23,8 @@ from warpmill.kernels.features import Features
 from . import physics
 from .fill import place_balls, slice_thickness
 from .geometry import LinerGeometry, build_liner
-from .scene import Scene, SceneError
+from .plan import KERNEL_SHARED, check_batch
+from .scene import Scene
 
 
 @dataclass
@@ -78,13 +82,7 @@ class Model:
 
 def _features(scenes: list[Scene], liners: list[LinerGeometry]) -> Features:
     s0 = scenes[0]
-    for s in scenes[1:]:
-        if s.domain.dimension != s0.domain.dimension:
-            raise SceneError("domain.dimension: all worlds of a batch must share the dimension")
-        if s.run.precision != s0.run.precision:
-            raise SceneError("run.precision: all worlds of a batch must share the precision")
-        if s.time.integrator != s0.time.integrator:
-            raise SceneError("time.integrator: all worlds of a batch must share the integrator")
+    check_batch(scenes, KERNEL_SHARED, time_step=False)  # dimension, precision, integrator, gravity
     friction = any(
         (m.friction > 0 and m.ks > 0) for s in scenes for m in (s.materials.ball_ball, s.materials.ball_liner)
     )
@@ -193,7 +191,7 @@ def build_model(
     skin = 0.4 * r_min
     cut = 2.0 * float(radius.max()) + skin
     origin, grid_dims = _tile_worlds(len(scenes), reach, max(length), cut, feat.dim)
-    g0 = scenes[0].mill.gravity
+    g0 = scenes[0].mill.gravity  # shared by every world (check_batch above)
     return Model(
         features=feat,
         dt=dt,

@@ -38,14 +38,22 @@ def sphere_mass(d: float, density: float) -> float:
     return density * math.pi * d**3 / 6.0
 
 
-def critical_speed_rpm(mill_diameter: float, ball_diameter: float) -> float:
-    """N_c = 42.3 / sqrt(D - d) rpm (D, d in metres): a ball centre on the shell feels 1 g.
+STANDARD_GRAVITY = 9.81
+"""m/s^2: the study's gravity (SPEC section 1), the default ``mill.gravity``."""
 
-    42.3 = 60/(2 pi) * sqrt(2 g) with g = 9.81 m/s^2.
+
+def critical_speed_rpm(mill_diameter: float, ball_diameter: float, gravity: float = STANDARD_GRAVITY) -> float:
+    """Critical speed N_c [rpm]: a ball centre on the shell (radius R - r) feels 1 g,
+    omega_c^2 (R - r) = g, so N_c = 60/(2 pi) sqrt(g / (R - r)) with R = D/2, r = d/2.
+
+    With g = 9.81 m/s^2 this is the study's N_c = 42.3 / sqrt(D - d) (D, d in metres):
+    60/(2 pi) sqrt(2 g) = 42.297.  Without gravity (g = 0) there is no critical speed: 0.
     """
     if mill_diameter <= ball_diameter:
         raise ValueError("mill diameter must exceed the ball diameter")
-    return 42.3 / math.sqrt(mill_diameter - ball_diameter)
+    if not gravity >= 0:
+        raise ValueError(f"gravity must be >= 0, got {gravity}")
+    return 60.0 / (2.0 * math.pi) * math.sqrt(gravity / (0.5 * (mill_diameter - ball_diameter)))
 
 
 def rpm_to_rad_s(rpm: float) -> float:

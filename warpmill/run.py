@@ -27,6 +27,7 @@ import numpy as np
 
 from . import guards
 from .engine import Simulation
+from .plan import plan as make_plan
 from .scene import Scene
 
 SERIES = (
@@ -123,35 +124,33 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
     """Settle the charge, turn the mill for the scene's revolutions, return the series.
 
     ``progress``: None, or a callable(done_steps, total_steps).  ``writer``: a
-    ``warpmill.io.RunWriter`` (frames and series are appended as they come).
+    ``warpmill.io.RunWriter`` (frames and series are appended as they come).  The steps,
+    samples and frames follow ``warpmill.plan.plan(scenes)``, which also refuses a batch whose
+    worlds cannot share one engine (``warpmill.plan.SHARED``, one time step).
     """
     scenes = [scene] if isinstance(scene, Scene) else list(scene)
     t_wall0 = time.perf_counter()
+    steps_plan = make_plan(scenes, sim.dt if sim is not None else None)  # refuses a batch that cannot share an engine
     sim = sim or Simulation(scenes)
     s0 = scenes[0]
     dt = sim.dt
-    omega = np.array([s.omega() for s in scenes])
-    periods = np.array([s.revolution_period() for s in scenes])
-    settle_steps = int(math.ceil(s0.time.settle / dt))
-    rot_steps = int(math.ceil(max(s.time.revolutions for s in scenes) * periods.max() / dt))
-    sample_every = max(1, int(round(s0.time.sample_interval / dt)))
-    frame_every = max(1, int(round(s0.time.frame_interval / dt)))
-    total = settle_steps + rot_steps
+    omega = np.array([w.omega for w in steps_plan.worlds])
+    total = steps_plan.total_steps
     probe = Probe(sim)
     events: list[np.ndarray] = []
     done = 0
+    k0 = sim.step_index
     t_compute = time.perf_counter()
 
-    def advance(n, phase_start):
+    def advance(end):
+        """Step to step count ``end`` of the plan, sampling and writing frames at its points."""
         nonlocal done
-        k = 0
-        while k < n:
-            since = sim.step_index - phase_start
-            chunk = min(sample_every - since % sample_every, frame_every - since % frame_every, n - k)
+        while sim.step_index - k0 < end:
+            chunk = steps_plan.chunk(sim.step_index - k0, end)
             sim.step(chunk)
-            k += chunk
             done += chunk
-            sampled = (sim.step_index - phase_start) % sample_every == 0
+            k = sim.step_index - k0
+            sampled = steps_plan.is_sample(k)
             if sampled:
                 row = probe.sample()
                 if writer is not None:
@@ -162,18 +161,18 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
                     events.append(ev)
                     if writer is not None:
                         writer.append_events(ev)
-            if writer is not None and (sim.step_index - phase_start) % frame_every == 0:
+            if writer is not None and steps_plan.is_frame(k):
                 x, v, w = probe.state if sampled else sim.state_numpy()
                 writer.append_frame(sim.time, sim.liner_angle(), x, v, w)
             if progress is not None:
                 progress(done, total)
 
-    advance(settle_steps, 0)
+    advance(steps_plan.settle_steps)
     sim.set_omega(omega)
     probe.t_rot = sim.time
     res_t_rot = sim.time
     probe.sample()  # close the settling interval; its row is start-up
-    advance(rot_steps, sim.step_index)
+    advance(steps_plan.total_steps)
     if sim.time > probe.t_last + 0.5 * dt:  # close the last, partial interval
         row = probe.sample()
         if writer is not None:

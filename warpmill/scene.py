@@ -7,14 +7,14 @@ The mill frame: axis = z, x right, y up; the cross-section is the x-y plane, see
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from . import physics
-from .scene_rules import (  # noqa: F401  (re-exported: sweep and report use the rules and TOML helpers)
-    _PAIR, _SCHEMA, SceneError, _coerce_table, _emit_table, _g, _get, _parse_value, _toml_value, flatten,
-    read_toml,
+from .scene_rules import (  # noqa: F401  (SceneError, flatten and read_toml are re-exported)
+    PAIR_RULES, SCHEMA, SceneError, coerce_table, emit_table, flatten, fmt_g, get_field, parse_value, read_toml,
 )
 
 
@@ -32,7 +32,8 @@ class Mill:
     radius (0.01, 20] m; length (0, 100] m; direction "cw" | "ccw" (seen from +z);
     speed_percent_critical [0, 400] % of N_c, or speed_rpm [0, 1e4] rpm (0 = a still mill); the percent value is
     used only when speed_rpm is None (setting speed_rpm clears it; a scene file must not set both);
-    gravity [0, 100] m/s^2, along -y.
+    gravity [0, 100] m/s^2, along -y; N_c = 60/(2 pi) sqrt(gravity / (R - r)) depends on it
+    (42.3 / sqrt(D - d) at 9.81; none at 0, where a run needs speed_rpm: see warpmill.plan).
     """
 
     radius: float = 0.2
@@ -74,7 +75,8 @@ class Liner:
     """The liner: "lifters" (count lifters on a circular shell), "plain" (shell only) or "polyline".
 
     profile "45" | "75" | "90" | "custom"; a named profile fixes height, top_width, bottom_width
-    and face_angle from ``PROFILES`` (the fields are refilled from the table); "custom" uses them:
+    and face_angle from ``PROFILES`` (the fields are refilled from the table; a scene file or
+    ``--set`` that gives one of them another value is refused); "custom" uses them:
     height (0, R/2] m, top_width >= 0 m, bottom_width > 0 m, face_angle (0, 180) deg (leading face
     against the shell; the trailing face follows, see warpmill.geometry). count [1, 200].
     polyline_csv: CSV of x,y points [m] in the mill frame (closed, optional header line), or
@@ -209,16 +211,22 @@ class Scene:
         return min(self.ball_diameters()[0])
 
     def critical_speed_rpm(self) -> float:
-        """N_c = 42.3 / sqrt(D - d) rpm with D = 2 radius and d the largest ball."""
-        return physics.critical_speed_rpm(2.0 * self.mill.radius, self.max_diameter())
+        """N_c = 60/(2 pi) sqrt(g / (R - r)) rpm, R = mill.radius, r the largest ball's radius,
+        g = mill.gravity (= 42.3 / sqrt(D - d) at g = 9.81; 0 without gravity)."""
+        return physics.critical_speed_rpm(2.0 * self.mill.radius, self.max_diameter(), self.mill.gravity)
 
     def speed_rpm(self) -> float:
+        """Mill speed [rpm]: mill.speed_rpm, else mill.speed_percent_critical of N_c."""
         if self.mill.speed_rpm is not None:
             return float(self.mill.speed_rpm)
         return self.mill.speed_percent_critical / 100.0 * self.critical_speed_rpm()
 
     def percent_critical(self) -> float:
-        return 100.0 * self.speed_rpm() / self.critical_speed_rpm()
+        """Speed in % of N_c (at mill.gravity = 0, where N_c = 0: inf for a turning mill, 0 for a still one)."""
+        nc, rpm = self.critical_speed_rpm(), self.speed_rpm()
+        if nc == 0.0:
+            return math.inf if rpm > 0 else 0.0
+        return 100.0 * rpm / nc
 
     def omega(self) -> float:
         """Signed angular velocity of the mill about +z [rad/s]; "cw" is negative."""
@@ -226,9 +234,13 @@ class Scene:
         return -w if self.mill.direction == "cw" else w
 
     def revolution_period(self) -> float:
-        """One revolution [s]; a still mill counts "revolutions" in periods at critical speed."""
+        """One revolution [s]; a still mill counts "revolutions" in periods at critical speed,
+        2 pi sqrt((R - r) / g) (inf for a still mill without gravity: see warpmill.plan)."""
         rpm = self.speed_rpm()
-        return 60.0 / (rpm if rpm > 0 else self.critical_speed_rpm())
+        if rpm > 0:
+            return 60.0 / rpm
+        nc = self.critical_speed_rpm()
+        return 60.0 / nc if nc > 0 else math.inf
 
     def slab_thickness(self) -> float:
         t = self.domain.slab_thickness
@@ -266,19 +278,19 @@ class Scene:
         for pair in ("ball_ball", "ball_liner"):
             if not isinstance(getattr(self.materials, pair), PairMaterial):
                 raise SceneError(f"materials.{pair}: must be a PairMaterial")
-        for sec, rules in _SCHEMA.items():
-            obj = _get(self, sec)
+        for sec, rules in SCHEMA.items():
+            obj = get_field(self, sec)
             for key, rule in rules.items():
                 rule.check(f"{sec}.{key}", getattr(obj, key))
         m, ln, me, tm = self.mill, self.liner, self.media, self.time
         if m.speed_percent_critical is None and m.speed_rpm is None:
             raise SceneError("mill.speed_percent_critical = None: set mill.speed_percent_critical or mill.speed_rpm")
         if not me.diameter < m.radius:
-            raise SceneError(f"media.diameter = {me.diameter!r}: must be in (0, {_g(m.radius)}) m (below the mill radius)")
+            raise SceneError(f"media.diameter = {me.diameter!r}: must be in (0, {fmt_g(m.radius)}) m (below the mill radius)")
         if me.sizes is not None:
             for i, (d, f) in enumerate(me.sizes):
                 if not 0 < d < m.radius:
-                    raise SceneError(f"media.sizes[{i}] diameter = {d!r}: must be in (0, {_g(m.radius)}) m")
+                    raise SceneError(f"media.sizes[{i}] diameter = {d!r}: must be in (0, {fmt_g(m.radius)}) m")
                 if not f > 0:
                     raise SceneError(f"media.sizes[{i}] fraction = {f!r}: must be > 0")
             total = sum(float(r[1]) for r in me.sizes)
@@ -289,7 +301,7 @@ class Scene:
         if ln.kind == "lifters":
             h = ln.dimensions()[0]
             if h > 0.5 * m.radius:
-                raise SceneError(f"liner.height = {h!r}: must be in (0, {_g(0.5 * m.radius)}] m (half the mill radius)")
+                raise SceneError(f"liner.height = {h!r}: must be in (0, {fmt_g(0.5 * m.radius)}] m (half the mill radius)")
         if ln.kind == "polyline" and (ln.polyline is None) == (ln.polyline_csv is None):
             raise SceneError(f"liner.polyline = {ln.polyline!r}: for liner.kind = 'polyline' set exactly one "
                              "of liner.polyline and liner.polyline_csv")
@@ -298,7 +310,7 @@ class Scene:
         if self.domain.dimension == "slab":
             th, dmax = self.slab_thickness(), self.max_diameter()
             if not 2.5 * dmax <= th <= m.length:
-                raise SceneError(f"domain.slab_thickness = {th!r}: must be in [{_g(2.5 * dmax)}, {_g(m.length)}] m: "
+                raise SceneError(f"domain.slab_thickness = {th!r}: must be in [{fmt_g(2.5 * dmax)}, {fmt_g(m.length)}] m: "
                                  "at least 2.5 x the largest ball diameter (the periodic minimum image needs it) "
                                  "and at most mill.length")
         if self.domain.dimension == "3d" and not m.length > self.max_diameter():
@@ -354,11 +366,11 @@ class Scene:
                     if pair not in ("ball_ball", "ball_liner"):
                         raise SceneError(f"materials.{pair}: unknown section; allowed: ball_ball, ball_liner")
                     base = asdict(getattr(Materials(), pair))
-                    base.update(_coerce_table(f"materials.{pair}", pv, _PAIR))
+                    base.update(coerce_table(f"materials.{pair}", pv, PAIR_RULES))
                     mats[pair] = PairMaterial(**base)
                 parts[sec] = Materials(**mats)
                 continue
-            kw = _coerce_table(sec, val, _SCHEMA[sec])
+            kw = coerce_table(sec, val, SCHEMA[sec])
             if sec == "mill" and kw.get("speed_rpm") is not None:
                 if kw.get("speed_percent_critical") is not None:
                     raise SceneError(f"mill.speed_rpm = {kw['speed_rpm']!r}: set only one of mill.speed_rpm "
@@ -366,6 +378,8 @@ class Scene:
                 kw["speed_percent_critical"] = None
             if sec == "media" and kw.get("count") is not None:
                 kw.setdefault("filling_percent", None)  # count overrides the filling default
+            if sec == "liner":
+                _check_profile_dims(kw)
             parts[sec] = _TYPES[sec](**kw)
         return cls(**parts).validate()
 
@@ -386,7 +400,7 @@ class Scene:
 
     def to_toml(self) -> str:
         lines = ["# warpmill scene (SI units: m, s, kg, N; speeds in rpm or % of critical)"]
-        _emit_table(self.to_dict(), "", lines)
+        emit_table(self.to_dict(), "", lines)
         return "\n".join(lines).rstrip() + "\n"
 
     def with_overrides(self, overrides) -> "Scene":
@@ -398,10 +412,10 @@ class Scene:
             path, raw = path.strip(), raw.strip()
             parts = path.split(".")
             sec, key = ".".join(parts[:-1]), parts[-1]
-            if not eq or sec not in _SCHEMA or key not in _SCHEMA[sec]:
-                allowed = ", ".join(f"{s}.{k}" for s in _SCHEMA for k in _SCHEMA[s])
+            if not eq or sec not in SCHEMA or key not in SCHEMA[sec]:
+                allowed = ", ".join(f"{s}.{k}" for s in SCHEMA for k in SCHEMA[s])
                 raise SceneError(f"{path or item!r}: unknown setting (use section.key=value); allowed: {allowed}")
-            value = _parse_value(raw, _SCHEMA[sec][key])
+            value = parse_value(raw, SCHEMA[sec][key])
             table = d
             for part in parts[:-1]:
                 table = table.setdefault(part, {})
@@ -420,6 +434,23 @@ class Scene:
                 for k in _DIMS:
                     liner.pop(k, None)
         return Scene.from_dict(d)
+
+
+def _check_profile_dims(kw: dict) -> None:
+    """A named liner.profile fixes the lifter dimensions: a table that also gives one of them with
+    another value is refused (the profile would silently win), as ``--set`` refuses it."""
+    profile = kw.get("profile", Liner.profile)
+    if not (isinstance(profile, str) and profile in PROFILES):
+        return
+    for k, ref in zip(_DIMS, PROFILES[profile]):
+        if k not in kw:
+            continue
+        v = kw[k]
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isclose(v, ref, rel_tol=1e-9)):
+            given = "" if "profile" in kw else " (the default)"
+            raise SceneError(f"liner.{k} = {v!r}: liner.profile = {profile!r}{given} fixes the lifter dimensions "
+                             f"(liner.{k} = {ref:g}); set liner.profile = \"custom\" to use liner.{k}, or leave "
+                             f"liner.{k} out")
 
 
 def default_scene() -> Scene:

@@ -2,7 +2,7 @@
 choices), the schema of all sections, and the TOML text helpers (reading a file,
 writing a value, parsing a ``--set`` value, flattening to dotted keys).
 
-``warpmill.scene`` uses these and re-exports what other modules need.
+``warpmill.scene`` uses these; other modules (the sweep) import them from here.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ class SceneError(ValueError):
 
 
 # ----------------------------------------------------------------------------- field rules
-def _g(x):
+def fmt_g(x):
     return f"{x:g}"
 
 
@@ -43,7 +43,7 @@ class _Rule:
         self.optional, self.inf_ok, self.options = optional, inf_ok, options
 
     def range(self):
-        s = f"{self.bounds[0]}{_g(self.lo)}, {_g(self.hi)}{self.bounds[1]}"
+        s = f"{self.bounds[0]}{fmt_g(self.lo)}, {fmt_g(self.hi)}{self.bounds[1]}"
         return s + (" or inf" if self.inf_ok else "") + (f" {self.unit}" if self.unit else "")
 
     def coerce(self, v):  # TOML / dict values to the field's Python type
@@ -99,10 +99,10 @@ def _choice(*options):
     return _Rule("str", options=options)
 
 
-_PAIR = {"kn": _num(1, 1e12, unit="N/m"), "ks": _num(0, 1e12, unit="N/m"),
+PAIR_RULES = {"kn": _num(1, 1e12, unit="N/m"), "ks": _num(0, 1e12, unit="N/m"),
          "restitution": _num(0, 1, "(]"), "friction": _num(0, 1e6, inf_ok=True),
          "clip_normal": _Rule("bool")}
-_SCHEMA = {
+SCHEMA = {
     "mill": {"radius": _num(0.01, 20, "(]", "m"), "length": _num(0, 100, "(]", "m"),
              "direction": _choice("cw", "ccw"),
              "speed_percent_critical": _num(0, 400, "[]", "% of critical", optional=True),
@@ -114,8 +114,8 @@ _SCHEMA = {
     "media": {"diameter": _num(0, 20, "(]", "m"), "sizes": _Rule("pairs", unit="diameter, number_fraction"),
               "density": _num(0, 1e5, "(]", "kg/m^3"), "filling_percent": _num(0, 60, "(]", "%", optional=True),
               "count": _int(1, 10_000_000, optional=True)},
-    "materials.ball_ball": _PAIR,
-    "materials.ball_liner": _PAIR,
+    "materials.ball_ball": PAIR_RULES,
+    "materials.ball_liner": PAIR_RULES,
     "domain": {"dimension": _choice("2d", "slab", "3d"), "slab_thickness": _num(0, 100, "(]", "m", optional=True)},
     "time": {"settle": _num(0, 100, unit="s"), "revolutions": _num(0, 1e4, "(]"),
              "dt": _num(0, 1, "(]", "s", optional=True), "steps_per_contact": _num(10, 1e4),
@@ -126,13 +126,13 @@ _SCHEMA = {
             "seed": _int(0, 2**63 - 1), "threads": _int(0, 2), "events": _Rule("bool")},
 }
 
-def _get(obj, dotted):
+def get_field(obj, dotted):
     for part in dotted.split("."):
         obj = getattr(obj, part)
     return obj
 
 
-def _coerce_table(sec, val, rules):
+def coerce_table(sec, val, rules):
     if not isinstance(val, Mapping):
         raise SceneError(f"{sec} = {val!r}: must be a table of settings")
     out = {}
@@ -143,7 +143,7 @@ def _coerce_table(sec, val, rules):
     return out
 
 
-def _parse_value(raw, rule):
+def parse_value(raw, rule):
     if raw.lower() in ("none", "null"):
         return None
     try:
@@ -155,7 +155,7 @@ def _parse_value(raw, rule):
     return v
 
 
-def _toml_value(v) -> str:
+def toml_value(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, numbers.Integral):
@@ -170,18 +170,18 @@ def _toml_value(v) -> str:
     if isinstance(v, (str, os.PathLike)):
         return json.dumps(str(v), ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     raise TypeError(f"cannot write {v!r} as TOML")
 
 
-def _emit_table(d, prefix, lines):
+def emit_table(d, prefix, lines):
     scalars = [(k, v) for k, v in d.items() if not isinstance(v, Mapping)]
     tables = [(k, v) for k, v in d.items() if isinstance(v, Mapping)]
     if prefix and (scalars or not tables):
         lines.append(f"\n[{prefix}]")
-    lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars)
+    lines.extend(f"{k} = {toml_value(v)}" for k, v in scalars)
     for k, v in tables:
-        _emit_table(v, f"{prefix}.{k}" if prefix else k, lines)
+        emit_table(v, f"{prefix}.{k}" if prefix else k, lines)
 
 
 def read_toml(path, what: str = "scene") -> dict:

@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from ..physics import STANDARD_GRAVITY, critical_speed_rpm
 from . import angles as A
 
 CASCADING, EN_MASSE, CATARACTING, CENTRIFUGING = 0, 1, 2, 3
@@ -429,8 +430,9 @@ def analyse_run(run_dict: dict, world: int = 0, start_rev: float = 2, end_rev: f
     direction = _sget(scene, "mill.direction") or ("cw" if (slope or -1) < 0 else "ccw")
     if slope is None or slope == 0:
         rpm = _sget(scene, "mill.speed_rpm")
-        if rpm is None:  # N_c = 42.3 / sqrt(D - d) rpm (SPEC)
-            nc = 42.3 / math.sqrt(2.0 * radius - 2.0 * float(radii.max()))
+        if rpm is None:  # N_c = 60/(2 pi) sqrt(g / (R - r)) rpm (42.3 / sqrt(D - d) at g = 9.81)
+            nc = critical_speed_rpm(2.0 * radius, 2.0 * float(radii.max()),
+                                    float(_sget(scene, "mill.gravity", STANDARD_GRAVITY)))
             rpm = float(_sget(scene, "mill.speed_percent_critical", 75.0)) / 100.0 * nc
         slope = float(rpm) * 2.0 * math.pi / 60.0 * (-1.0 if direction == "cw" else 1.0)
     w = abs(slope)

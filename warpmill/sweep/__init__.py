@@ -29,13 +29,15 @@ and runs the others; left-over temporary files are removed.  Failed runs are
 retried up to ``retries`` times (a failed batch is retried world by world) and then
 reported in the index with status "failed" and their error; the other runs go on.
 
-**Batching.** Small mills (at most ``SMALL_MILL_BALLS`` balls) that can share a time
-step -- same dimension, precision, device, ``Scene.time_step()``, settling time,
-sample and frame intervals, threads and event recording -- and that run the same
-number of steps (``run_steps``: a batch steps every world as long as its longest one,
-so mixing lengths would only waste steps and add samples past a world's end) are
-run as one batch of worlds in the engine (``warpmill.run.run(list_of_scenes)``), at
-most ``batch`` worlds per batch, and fewer when that would leave workers idle.
+**Batching.** Small mills (at most ``SMALL_MILL_BALLS`` balls) that can share an engine
+-- the same ``warpmill.plan.SHARED`` fields (dimension, precision, integrator, gravity,
+event recording, device, threads, settling time, sample and frame intervals) and
+``Scene.time_step()`` -- and that run the same number of steps (``run_steps``, from
+``warpmill.plan``: a batch steps every world as long as its longest one, so mixing lengths
+would only waste steps and add samples past a world's end) are run as one batch of
+worlds in the engine (``warpmill.run.run(list_of_scenes)``), at most ``batch`` worlds
+per batch, and fewer when that would leave workers idle.  A still mill (0 % critical)
+runs for its revolutions counted in periods at critical speed (``warpmill.plan``).
 Seeds, liner profiles and materials of one mill speed batch together.  Worlds of a
 batch are independent; each world's file holds its own balls (``ball_world == w``),
 samples, frames and events, so it equals the file of a single run of that scene:

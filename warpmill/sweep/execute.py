@@ -12,7 +12,10 @@ import uuid
 
 import numpy as np
 
-from ..scene import Scene, SceneError, _get, _parse_value
+from ..plan import batch_key as plan_batch_key
+from ..plan import plan as make_plan
+from ..scene import Scene, SceneError
+from ..scene_rules import get_field, parse_value
 from .common import FAIL_ENV, SMALL_MILL_BALLS, SweepError
 from .files import SweepResult, _base_row, _file_state, _fill_result, _lock, prepare, write_index
 from .grid import _grid_keys, _rule
@@ -20,20 +23,16 @@ from .worker import _error_text, local_gpu_count, run_batch
 
 # ----------------------------------------------------------------------------- planning
 def run_steps(scene: Scene) -> int:
-    """Time steps of a run (settling + turning), as ``warpmill.run.run`` counts them."""
-    dt = scene.time_step()
-    period = 2 * math.pi / abs(scene.omega())
-    return int(math.ceil(scene.time.settle / dt)) + int(math.ceil(scene.time.revolutions * period / dt))
+    """Time steps of a run (settling + turning), as ``warpmill.run.run`` steps it (``warpmill.plan``)."""
+    return make_plan(scene).total_steps
 
 
 def batch_key(scene: Scene):
-    """Scenes with equal keys can run as one batch of worlds: same dimension, precision,
-    device, time step, settling time, sample and frame intervals, threads, event
-    recording, and the same number of steps (so no world is stepped past its own end)."""
-    t, r = scene.time, scene.run
-    return (scene.domain.dimension, r.precision, r.device, repr(scene.time_step()), repr(float(t.settle)),
-            repr(float(t.sample_interval)), repr(float(t.frame_interval)), r.threads,
-            bool(getattr(r, "events", False)), run_steps(scene))
+    """Scenes with equal keys can run as one batch of worlds (``warpmill.plan.batch_key``): the same
+    ``warpmill.plan.SHARED`` fields (dimension, precision, integrator, gravity, events, device,
+    threads, settling time, sample and frame intervals), time step and number of steps (so no
+    world is stepped past its own end)."""
+    return plan_batch_key(scene)
 
 
 def plan_batches(items, batch: int = 16, n_workers: int = 1) -> list[list]:
@@ -80,8 +79,8 @@ def _injected(rules, pt, attempt):
             key, _, raw = pat.partition("=")
             key = key.strip()
             try:
-                val = _get(pt.scene, key)
-                want = _parse_value(raw.strip(), _rule(key))
+                val = get_field(pt.scene, key)
+                want = parse_value(raw.strip(), _rule(key))
             except (AttributeError, SceneError):
                 continue
             if val == want or str(val) == str(want):

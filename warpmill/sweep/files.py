@@ -11,7 +11,8 @@ import os
 import socket
 from pathlib import Path
 
-from ..scene import Scene, SceneError, _get
+from ..scene import Scene, SceneError
+from ..scene_rules import get_field
 from .common import RESULT_COLUMNS, ROUTES, SweepError
 from .grid import run_id
 
@@ -141,7 +142,7 @@ def _base_row(pt, keys, status):
            "attempts": pt.attempts, "device": pt.scene.run.device}
     for k in keys:
         try:
-            row[k] = _get(pt.scene, k)
+            row[k] = get_field(pt.scene, k)
         except AttributeError:
             row[k] = None
     return row
@@ -170,7 +171,7 @@ def format_grid(points, keys, batches=None) -> str:
     rows = []
     for i, p in enumerate(points):
         state = "done" if is_complete(p.path) else "to run"
-        rows.append([str(i), p.id, *(_cell(_get(p.scene, k)) for k in keys), str(p.scene.run.seed),
+        rows.append([str(i), p.id, *(_cell(get_field(p.scene, k)) for k in keys), str(p.scene.run.seed),
                      str(p.n_balls), f"{p.scene.time_step() * 1e6:.3f}",
                      "-" if p.id not in bnum else str(bnum[p.id]), state])
     widths = [max(len(r[c]) for r in [head, *rows]) for c in range(len(head))]

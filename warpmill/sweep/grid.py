@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scene import _SCHEMA, Scene, SceneError, _parse_value, _toml_value, default_scene, flatten, read_toml
+from ..scene import Scene, SceneError, default_scene
+from ..scene_rules import SCHEMA, flatten, parse_value, read_toml, toml_value
 from .common import MAX_POINTS
 
 try:
@@ -23,10 +24,10 @@ except ModuleNotFoundError:  # Python < 3.11
 
 def _rule(key):
     sec, _, name = key.rpartition(".")
-    if sec not in _SCHEMA or name not in _SCHEMA[sec]:
-        allowed = ", ".join(f"{s}.{k}" for s in _SCHEMA for k in _SCHEMA[s])
+    if sec not in SCHEMA or name not in SCHEMA[sec]:
+        allowed = ", ".join(f"{s}.{k}" for s in SCHEMA for k in SCHEMA[s])
         raise SceneError(f"grid key {key!r}: unknown setting (use section.key); allowed: {allowed}")
-    return _SCHEMA[sec][name]
+    return SCHEMA[sec][name]
 
 
 def _split_top(text):
@@ -95,7 +96,7 @@ def parse_values(key, spec):
             v = None
         if isinstance(v, list):
             return v
-    return [_parse_value(item, rule) for item in _split_top(spec)]
+    return [parse_value(item, rule) for item in _split_top(spec)]
 
 
 def parse_grid_arg(text):
@@ -108,7 +109,7 @@ def parse_grid_arg(text):
 
 
 def _override(key, value):
-    return f"{key}=none" if value is None else f"{key}={_toml_value(value)}"
+    return f"{key}=none" if value is None else f"{key}={toml_value(value)}"
 
 
 _flatten = flatten
@@ -130,7 +131,7 @@ def _axis_values(key, values):
     if isinstance(values, (list, tuple, range, np.ndarray)):
         vals = [v.item() if isinstance(v, np.generic) else v for v in values]
         rule = _rule(key)
-        return [_parse_value(v, rule) if isinstance(v, str) else v for v in vals]
+        return [parse_value(v, rule) if isinstance(v, str) else v for v in vals]
     return [values]
 
 

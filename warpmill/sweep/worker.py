@@ -5,7 +5,6 @@ run file."""
 from __future__ import annotations
 
 import json
-import math
 import os
 import socket
 import time
@@ -75,6 +74,7 @@ class WorldSplitter:
 
     def __init__(self, model, scenes, paths, series_names):
         from ..io import RunWriter
+        from ..plan import plan as make_plan
 
         self.model, self.scenes, self.paths = model, scenes, list(paths)
         self.tmp_paths = [os.path.join(os.path.dirname(p), f".{os.path.basename(p)}.tmp-{uuid.uuid4().hex[:8]}")
@@ -82,12 +82,9 @@ class WorldSplitter:
         self.masks = [model.ball_world == w for w in range(model.n_worlds)]
         self.offsets = [int(np.argmax(k)) for k in self.masks]  # a world's balls are contiguous
         self.n_events = [0] * model.n_worlds
-        dt = model.dt
-        s0 = scenes[0]
-        settle = int(math.ceil(s0.time.settle / dt))
-        self.steps = [settle + int(math.ceil(s.time.revolutions * (2 * math.pi / abs(s.omega())) / dt))
-                      for s in scenes]
-        self.t_end = [n * dt + 0.5 * dt for n in self.steps]
+        steps_plan = make_plan(scenes, model.dt)  # the plan warpmill.run.run steps by
+        self.steps = [w.end_step for w in steps_plan.worlds]
+        self.t_end = [steps_plan.end_time(w) + 0.5 * model.dt for w in range(len(scenes))]
         self.writers = []
         try:
             for w, (s, p) in enumerate(zip(scenes, self.tmp_paths)):
