@@ -8,19 +8,25 @@ the contact ends, the event is appended to an output buffer with an atomic
 counter; the engine drains the buffer often enough that it cannot fill (each
 slot ends at most one event per two steps).
 
-Event kinds: 0 ball-ball, 1 ball-lifter (lifter faces, corners, polyline liner),
-2 ball-shell, 3 ball-end wall.
+The kinds and columns are those of ``warpmill/schema.py``; the contacts call
+``touch`` while a contact lasts and ``close`` when it ends.
 """
 
 import functools
+from typing import NamedTuple
 
 import warp as wp
 
-KIND_BALL_BALL = 0
-KIND_BALL_LIFTER = 1
-KIND_BALL_SHELL = 2
-KIND_BALL_ENDWALL = 3
-KIND_NAMES = ("ball-ball", "ball-lifter", "ball-shell", "ball-endwall")
+from warpmill.schema import (EVENT_FIELDS, FIRST_ELEMENT_ID, KIND_BALL_BALL, KIND_BALL_ENDWALL,  # noqa: F401
+                             KIND_BALL_LIFTER, KIND_BALL_SHELL, KIND_NAMES, SHELL_ID)
+
+_WARP_TYPES = {"i4": wp.int32, "f8": wp.float64}
+
+Event = wp.struct(type("Event", (), {
+    "__module__": __name__,
+    "__doc__": "One ended collision event: the columns of warpmill.schema.EVENT_FIELDS.",
+    "__annotations__": {name: _WARP_TYPES[typ] for name, typ, _, _ in EVENT_FIELDS},
+}))
 
 
 @wp.struct
@@ -35,22 +41,15 @@ class EventState:
     """Tangential dissipation so far [J]."""
 
 
-@wp.struct
-class Event:
-    kind: wp.int32
-    world: wp.int32
-    i: wp.int32
-    j: wp.int32
-    """Partner: ball index (ball-ball) or liner element id."""
-    t0: wp.float64
-    t1: wp.float64
-    e_imp: wp.float64
-    dn: wp.float64
-    dt: wp.float64
+class EventFuncs(NamedTuple):
+    closed_state: object
+    touch: object
+    liner_kind: object
+    close: object
 
 
 @functools.cache
-def make_event_funcs():
+def make_event_funcs() -> EventFuncs:
     @wp.func
     def closed_state() -> EventState:
         s = EventState()
@@ -59,6 +58,29 @@ def make_event_funcs():
         s.dn = wp.float64(0.0)
         s.dt = wp.float64(0.0)
         return s
+
+    @wp.func
+    def touch(s: EventState, fresh: bool, t_now: wp.float64, e_imp: wp.float64, dn: wp.float64,
+              dt: wp.float64) -> EventState:
+        """One step of a lasting contact: opens the event on the first touch (``fresh``, or no
+        event open), then adds the step's normal and tangential dissipation [J]."""
+        if fresh or s.t0 < wp.float64(0.0):
+            s.t0 = t_now
+            s.e_imp = e_imp
+            s.dn = wp.float64(0.0)
+            s.dt = wp.float64(0.0)
+        s.dn = s.dn + dn
+        s.dt = s.dt + dt
+        return s
+
+    @wp.func
+    def liner_kind(elem: int) -> int:
+        """Event kind of a contact with liner element ``elem``."""
+        if elem == SHELL_ID:
+            return KIND_BALL_SHELL
+        if elem < FIRST_ELEMENT_ID:
+            return KIND_BALL_ENDWALL
+        return KIND_BALL_LIFTER
 
     @wp.func
     def emit(
@@ -86,4 +108,24 @@ def make_event_funcs():
             e.dt = s.dt
             buf[slot, k] = e
 
-    return closed_state, emit
+    @wp.func
+    def close(
+        s: EventState,
+        leftover: wp.float64,
+        buf: wp.array2d(dtype=Event),
+        count: wp.array(dtype=int),
+        slot: int,
+        kind: int,
+        world: int,
+        i: int,
+        j: int,
+        t1: wp.float64,
+    ) -> EventState:
+        """The contact ended: book the spring energy lost with it (``leftover`` [J]) as
+        tangential dissipation, write the event out, return a closed state."""
+        if s.t0 >= wp.float64(0.0):
+            s.dt = s.dt + leftover
+            emit(buf, count, slot, kind, world, i, j, s, t1)
+        return closed_state()
+
+    return EventFuncs(closed_state, touch, liner_kind, close)

@@ -32,7 +32,7 @@ from .types import make_types
 def make_neighbor_kernels(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
-    closed_state, _emit = make_event_funcs()
+    closed_state = make_event_funcs().closed_state
     T = make_types(feat)
 
     @wp.kernel(module="unique")

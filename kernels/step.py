@@ -22,9 +22,8 @@ from .types import make_types
 @functools.cache
 def make_step_kernel(feat: Features):
     float_t = feat.float_t
-    vec3 = feat.vec3
-    f = make_contact_funcs(feat)
     integrate, predict = make_integrator(feat)
+    f = make_contact_funcs(feat, predict)
 
     T = make_types(feat)
 
@@ -62,22 +61,11 @@ def make_step_kernel(feat: Features):
         vc = predict(vi, state_in.f[i], model.inv_mass[i], dt)
         wc = predict(wi, state_in.t[i], model.inv_inertia[i], dt)
         acc = f.new_accum(model.gravity * mi)
-        bb = model.material[w * 2 + PAIR_BALL_BALL]
-        acc = f.ball_ball(
-            i, xi, vc, wc, ri, mi, period, bb.k_n, bb.k_s, bb.zeta, bb.mu, bb.clip, dt,
-            model.radius, model.mass, state_in.x, state_in.v, state_in.w, nlist.nbr, nlist.count, nlist.hist, acc,
-            state_in.f, state_in.t, model.inv_mass, model.inv_inertia, w, t_now, nlist.events, acc_out.ev_buf,
-            acc_out.ev_count, flag_slot,
-        )
+        acc = f.ball_ball(i, w, xi, vc, wc, ri, mi, period, model.material[w * 2 + PAIR_BALL_BALL], model, state_in,
+                          nlist, acc_out, flag_slot, t_now, acc)
         if wp.static(feat.shell or feat.segments or feat.endwalls):
-            bl = model.material[w * 2 + PAIR_BALL_LINER]
-            acc = f.ball_liner(
-                i, w, xi, vc, wc, ri, mi, theta, omega, bl.k_n, bl.k_s, bl.zeta, bl.mu, bl.clip, dt,
-                model.world_shell_r, model.world_inner_r, model.world_length, model.seg_a, model.seg_b,
-                model.seg_start, model.pts, model.pt_start,
-                walls.wall_id, walls.wall_hist, acc_out.overflow, flag_slot, acc, t_now, walls.events,
-                acc_out.ev_buf, acc_out.ev_count,
-            )
+            acc = f.ball_liner(i, w, xi, vc, wc, ri, mi, theta, omega, model.material[w * 2 + PAIR_BALL_LINER], model,
+                               walls, acc_out, flag_slot, t_now, acc)
 
         x_new, v_new, w_new = integrate(xi, vi, wi, acc.force, acc.torque, model.inv_mass[i],
                                         model.inv_inertia[i], dt, period)

@@ -8,7 +8,7 @@ import warp as wp
 
 from helpers import scene, untracked_touching_pairs
 from warpmill.engine import Simulation
-from warpmill.kernels.contacts import make_all_pairs_kernel
+from warpmill.kernels.ball_ball import make_all_pairs_kernel
 
 DIMS = ["2d", "slab", "3d"]
 
@@ -26,9 +26,11 @@ def _random_charge(dim, n, rng, box=0.11, thick=0.09):
 
 
 def _pair_sets(sim):
-    nbr = sim.nbr[sim.nlist].numpy()
-    cnt = sim.nbr_count[sim.nlist].numpy()
-    return [set(nbr[i, : cnt[i]].tolist()) for i in range(len(cnt))]
+    ii, jj = sim.neighbor_pairs()
+    rows = [set() for _ in range(sim.model.n_balls)]
+    for i, j in zip(ii.tolist(), jj.tolist()):
+        rows[i].add(j)
+    return rows
 
 
 @pytest.mark.parametrize("dim", DIMS)
@@ -69,9 +71,7 @@ def test_list_forces_equal_all_pairs_oracle(dim):
     fo = wp.zeros_like(sim.force)
     to = wp.zeros_like(sim.torque)
     x0 = wp.array(x, dtype=sim.vec3)
-    wp.launch(k, dim=n, inputs=[sim.radius, sim.mass, sim.ball_world, sim.world_length, sim.mat,
-                                sim.float_t(sim.dt), x0, wp.array(v, dtype=sim.vec3),
-                                wp.array(w, dtype=sim.vec3), fo, to])
+    wp.launch(k, dim=n, inputs=[sim.dmodel, x0, wp.array(v, dtype=sim.vec3), wp.array(w, dtype=sim.vec3), fo, to])
     f_or = fo.numpy().astype(np.float64)
     t_or = to.numpy().astype(np.float64)
     scale = np.abs(f_or).max()
@@ -136,11 +136,7 @@ def test_history_survives_rebuild():
     sim = _run_mill("2d", 3000, threads=1)
 
     def hist_by_pair():
-        nbr = sim.nbr[sim.nlist].numpy()
-        cnt = sim.nbr_count[sim.nlist].numpy()
-        h = sim.nbr_hist[sim.nlist].numpy()
-        return {(i, int(nbr[i, k])): h[i, k].copy() for i in range(len(cnt)) for k in range(cnt[i])
-                if np.any(h[i, k] != 0)}
+        return {pair: h for pair, h in sim.pair_springs().items() if np.any(h != 0)}
 
     before = hist_by_pair()
     assert len(before) > 10  # lasting contacts with tangential springs

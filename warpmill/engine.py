@@ -18,14 +18,14 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import warp as wp
 
-from warpmill.kernels.contacts import FIRST_ELEMENT_ID, SHELL_ID
-from warpmill.kernels.events import KIND_BALL_BALL, KIND_BALL_ENDWALL, KIND_BALL_LIFTER, KIND_BALL_SHELL, Event
+from warpmill.kernels.events import Event
 from warpmill.kernels.features import Features
 from warpmill.kernels.neighbors import make_neighbor_kernels
 from warpmill.kernels.step import make_step_kernel
 from warpmill.kernels.types import make_types
 
 from . import state as st
+from .schema import KIND_BALL_BALL, element_kind
 from .model import Model, build_model
 from .scene import Scene
 
@@ -317,9 +317,7 @@ class Simulation:
         sw, ids = self.walls.events.numpy(), self.walls.wall_id.numpy()
         ii, kk = np.nonzero((ids >= 0) & (sw["t0"] >= 0))
         elem = ids[ii, kk]
-        kind = np.where(elem == SHELL_ID, KIND_BALL_SHELL,
-                        np.where(elem < FIRST_ELEMENT_ID, KIND_BALL_ENDWALL, KIND_BALL_LIFTER))
-        out = np.concatenate([ball, rows(kind, ii, elem, sw, kk)])
+        out = np.concatenate([ball, rows(element_kind(elem), ii, elem, sw, kk)])
         out["world"] = self.ball_world_np[out["i"]]
         out["t1"] = self.time
         return out

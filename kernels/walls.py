@@ -1,0 +1,253 @@
+"""Ball-liner contacts: the shell, the end walls, lifter faces and their convex corners.
+
+Liner elements live in the rotating liner frame: the shell circle (element id
+0), end walls (ids 1, 2), then per world the lifter faces / polyline edges
+(segments, ids 3 + k) and their convex corners (points, ids 3 + n_seg + k);
+see ``warpmill/schema.py``.  A ball keeps up to ``slots`` liner contacts with
+their histories, keyed by element id (``WallContacts``).  The liner is a partner
+of infinite mass (m* = m_i) moving at omega x q at the contact point q.
+
+A ball touches a lifter (or a polyline's protruding vertex) at its closest
+feature only: a segment when the ball centre projects strictly inside it, a
+convex corner only when the centre lies in the corner's Voronoi region, i.e.
+its projection falls outside both faces that meet there (beyond the corner's
+end of each).  Without that rule a ball pressing on a face within about
+sqrt(2 r delta) of a corner would feel the face and the corner at once (twice
+the force, and a second impact event).  Both tests use the same segment
+parameter (``seg_param``), so on the boundary between the two regions exactly
+one of them fires.  The shell and a lifter face meeting at a foot form a
+concave corner: a ball there touches both, as it physically does.
+"""
+
+
+import functools
+
+import warp as wp
+
+from warpmill.schema import ENDWALL0_ID, ENDWALL1_ID, FIRST_ELEMENT_ID, SHELL_ID
+
+from .contacts import make_common
+from .events import make_event_funcs
+from .features import Features
+from .types import make_types
+
+
+@functools.cache
+def make_ball_liner(feat: Features):
+    float_t = feat.float_t
+    vec3 = feat.vec3
+    T = make_types(feat)
+    Accum, _new_accum, add, _min_image, contact_law = make_common(feat)
+    ev_f = make_event_funcs()
+
+    @wp.func
+    def seg_param(px: float_t, py: float_t, a: vec3, b: vec3) -> float_t:
+        """Parameter t of the projection of (px, py) on the line a + t (b - a), liner frame."""
+        ex = b[0] - a[0]
+        ey = b[1] - a[1]
+        return ((px - a[0]) * ex + (py - a[1]) * ey) / (ex * ex + ey * ey)
+
+    @wp.func
+    def in_corner_region(
+        px: float_t,
+        py: float_t,
+        p: vec3,
+        seg_a: wp.array(dtype=vec3),
+        seg_b: wp.array(dtype=vec3),
+        s0: int,
+        s1: int,
+    ) -> bool:
+        """Whether (px, py) lies in the Voronoi region of corner p: beyond p's end of every
+        segment of the world that ends at p (t <= 0 where p is its start, t >= 1 where p is
+        its end).  Exactly the complement of those segments' own test 0 < t < 1."""
+        zero = float_t(0.0)
+        one = float_t(1.0)
+        tol = float_t(1.0e-8)  # endpoints coincide within 1e-4 of the segment's length
+        inside = int(1)
+        for j in range(s0, s1):
+            a = seg_a[j]
+            b = seg_b[j]
+            ex = b[0] - a[0]
+            ey = b[1] - a[1]
+            eps2 = tol * (ex * ex + ey * ey)
+            dax = a[0] - p[0]
+            day = a[1] - p[1]
+            dbx = b[0] - p[0]
+            dby = b[1] - p[1]
+            if dax * dax + day * day <= eps2:
+                if seg_param(px, py, a, b) > zero:
+                    inside = 0
+            if dbx * dbx + dby * dby <= eps2:
+                if seg_param(px, py, a, b) < one:
+                    inside = 0
+        return inside == 1
+
+    @wp.func
+    def liner_contact(
+        i: int,
+        elem: int,
+        q: vec3,
+        n: vec3,
+        overlap: float_t,
+        omega: float_t,
+        xi: vec3,
+        vi: vec3,
+        wi: vec3,
+        mi: float_t,
+        mat: T.Material,
+        dt: float_t,
+        walls: T.WallContacts,
+        acc_out: T.Accumulators,
+        flag_slot: int,
+        acc: Accum,
+        touched: int,
+        t_now: wp.float64,
+    ):
+        """One contact of ball i with liner element ``elem`` at point q (lab frame); returns
+        (acc, touched) with the bit of the slot it used set in ``touched``."""
+        zero = float_t(0.0)
+        arm = q - xi
+        v_wall = vec3(-omega * q[1], omega * q[0], zero)
+        v_rel = vi + wp.cross(wi, arm) - v_wall
+        hist = vec3(zero, zero, zero)
+        slot = int(-1)
+        fresh = False
+        if wp.static(feat.liner_slots):
+            free = int(-1)
+            for k in range(walls.wall_id.shape[1]):
+                idk = walls.wall_id[i, k]
+                if idk == elem:
+                    slot = k
+                if idk < 0 and free < 0:
+                    free = k
+            if slot >= 0:
+                if wp.static(feat.friction):
+                    hist = walls.wall_hist[i, slot]
+            elif free >= 0:
+                slot = free
+                fresh = True
+                walls.wall_id[i, slot] = elem
+            else:
+                acc_out.overflow[flag_slot] = 1  # contact still computed, without history
+        out = contact_law(n, overlap, v_rel, hist, mi, mat.k_n, mat.k_s, mat.zeta, mat.mu, mat.clip, dt)
+        if wp.static(feat.liner_slots):
+            if slot >= 0:
+                if wp.static(feat.friction):
+                    walls.wall_hist[i, slot] = out.hist
+                touched = touched | (1 << slot)
+                if wp.static(feat.events):
+                    vn = wp.dot(v_rel, n)
+                    walls.events[i, slot] = ev_f.touch(walls.events[i, slot], fresh, t_now,
+                                                       wp.float64(float_t(0.5) * mi * vn * vn),
+                                                       wp.float64(out.diss_n), wp.float64(out.diss_t))
+        acc = add(acc, out, arm, float_t(1.0))
+        acc.liner_torque = acc.liner_torque + (q[0] * out.force[1] - q[1] * out.force[0])
+        return acc, touched
+
+    @wp.func
+    def ball_liner(
+        i: int,
+        w: int,
+        xi: vec3,
+        vi: vec3,
+        wi: vec3,
+        ri: float_t,
+        mi: float_t,
+        theta: float_t,
+        omega: float_t,
+        mat: T.Material,
+        model: T.Model,
+        walls: T.WallContacts,
+        acc_out: T.Accumulators,
+        flag_slot: int,
+        t_now: wp.float64,
+        acc: Accum,
+    ) -> Accum:
+        """Ball i's contacts with its world's liner at angle ``theta``, turning at ``omega``."""
+        zero = float_t(0.0)
+        one = float_t(1.0)
+        dt = model.dt
+        touched = int(0)
+        rho2 = xi[0] * xi[0] + xi[1] * xi[1]
+        rho = wp.sqrt(rho2)
+        if wp.static(feat.shell):
+            big_r = model.world_shell_r[w]
+            overlap = ri - (big_r - rho)
+            if overlap > zero and rho > zero:
+                n = vec3(-xi[0] / rho, -xi[1] / rho, zero)
+                q = vec3(-n[0] * big_r, -n[1] * big_r, xi[2])
+                acc, touched = liner_contact(i, SHELL_ID, q, n, overlap, omega, xi, vi, wi, mi, mat, dt, walls, acc_out,
+                                             flag_slot, acc, touched, t_now)
+        if wp.static(feat.endwalls):
+            length = model.world_length[w]
+            if xi[2] < ri:
+                acc, touched = liner_contact(i, ENDWALL0_ID, vec3(xi[0], xi[1], zero), vec3(zero, zero, one),
+                                             ri - xi[2], omega, xi, vi, wi, mi, mat, dt, walls, acc_out, flag_slot,
+                                             acc, touched, t_now)
+            if xi[2] > length - ri:
+                acc, touched = liner_contact(i, ENDWALL1_ID, vec3(xi[0], xi[1], length), vec3(zero, zero, -one),
+                                             ri - (length - xi[2]), omega, xi, vi, wi, mi, mat, dt, walls, acc_out,
+                                             flag_slot, acc, touched, t_now)
+        if wp.static(feat.segments):
+            if rho > model.world_inner_r[w] - ri:
+                c = wp.cos(theta)
+                s = wp.sin(theta)
+                # ball centre in the liner frame: rotate by -theta
+                px = c * xi[0] + s * xi[1]
+                py = -s * xi[0] + c * xi[1]
+                s0 = model.seg_start[w]
+                s1 = model.seg_start[w + 1]
+                for k in range(s0, s1):
+                    a = model.seg_a[k]
+                    b = model.seg_b[k]
+                    ex = b[0] - a[0]
+                    ey = b[1] - a[1]
+                    t = seg_param(px, py, a, b)
+                    if t > zero and t < one:
+                        qx = a[0] + t * ex
+                        qy = a[1] + t * ey
+                        dx = px - qx
+                        dy = py - qy
+                        dist = wp.sqrt(dx * dx + dy * dy)
+                        overlap = ri - dist
+                        if overlap > zero and dist > zero:
+                            n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
+                            q = vec3(c * qx - s * qy, s * qx + c * qy, xi[2])
+                            acc, touched = liner_contact(i, FIRST_ELEMENT_ID + k, q, n, overlap, omega, xi, vi, wi,
+                                                         mi, mat, dt, walls, acc_out, flag_slot, acc, touched, t_now)
+                p0 = model.pt_start[w]
+                p1 = model.pt_start[w + 1]
+                n_seg_all = model.seg_start[model.seg_start.shape[0] - 1]
+                for k in range(p0, p1):
+                    p = model.pts[k]
+                    dx = px - p[0]
+                    dy = py - p[1]
+                    dist = wp.sqrt(dx * dx + dy * dy)
+                    overlap = ri - dist
+                    if overlap > zero and dist > zero:
+                        # the segments' loop is run only for a corner the ball overlaps (rare)
+                        if in_corner_region(px, py, p, model.seg_a, model.seg_b, s0, s1):
+                            n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
+                            q = vec3(c * p[0] - s * p[1], s * p[0] + c * p[1], xi[2])
+                            acc, touched = liner_contact(i, FIRST_ELEMENT_ID + n_seg_all + k, q, n, overlap, omega,
+                                                         xi, vi, wi, mi, mat, dt, walls, acc_out, flag_slot, acc,
+                                                         touched, t_now)
+        if wp.static(feat.liner_slots):
+            # contacts that ended this step free their slot; their spring energy is lost
+            for k in range(walls.wall_id.shape[1]):
+                elem = walls.wall_id[i, k]
+                if elem >= 0 and (touched & (1 << k)) == 0:
+                    leftover = zero
+                    if wp.static(feat.friction):
+                        h = walls.wall_hist[i, k]
+                        leftover = float_t(0.5) * mat.k_s * wp.dot(h, h)
+                        acc.diss_t = acc.diss_t + leftover
+                        walls.wall_hist[i, k] = vec3(zero, zero, zero)
+                    if wp.static(feat.events):
+                        walls.events[i, k] = ev_f.close(walls.events[i, k], wp.float64(leftover), acc_out.ev_buf,
+                                                        acc_out.ev_count, flag_slot, ev_f.liner_kind(elem), w, i,
+                                                        elem, t_now)
+                    walls.wall_id[i, k] = -1
+        return acc
+
+    return ball_liner
