@@ -167,3 +167,5 @@ def test_live_viewer_steps_by_the_plan():
         assert src.rotating and len(src._power_rows) == 4 and len(src._window) == 2  # frames at 283, 363
     finally:
         src.sim.close()
+    with pytest.raises(SceneError, match=r"mill\.gravity = 0: the live viewer"):  # its speed control is in % of N_c
+        LiveSource(short("mill.gravity=0", "mill.speed_rpm=30"))

@@ -193,13 +193,17 @@ class LiveSource:
         from warpmill.engine import Simulation
         from warpmill.run import Probe
 
+        plan = make_plan(scene)  # the steps of warpmill.run.run, without an end; refuses what cannot run
+        if scene.critical_speed_rpm() == 0.0:
+            raise SceneError("mill.gravity = 0: the live viewer sets the mill speed in % of critical speed, and "
+                             "without gravity there is none; run it (warpmill run --out run.h5) and view the file")
         if getattr(self, "sim", None) is not None:
             self.sim.close()
         self.scene = scene
         self.sim = Simulation(scene)
         self.info = MillInfo.from_scene(scene, self.sim.model.radius)
         self.probe = Probe(self.sim)
-        self.plan = make_plan(scene, self.sim.dt)  # the steps of warpmill.run.run, without an end
+        self.plan = plan
         self.rotating = self.plan.settle_steps == 0
         if self.rotating:
             self._start_rotation()
