@@ -51,3 +51,37 @@ def untracked_touching_pairs(sim):
     for i in range(len(x)):
         listed[i, nb[i, : cnt[i]]] = True
     return touching & ~listed
+
+
+def head_on_impact(device="cpu", dim="2d", e=0.4, integrator="verlet", steps_per_contact=1000.0,
+                   speed=1.0, gap=0.004, d=0.03, max_steps=100000):
+    """Two balls of diameter d meet head-on at closing speed 2 ``speed`` (no gravity, no
+    friction, plain drum) on ``device``.  Measured from the positions after every step:
+    ``steps`` = number of steps with overlap > 0 (ball centres closer than d), ``restitution``
+    = -(velocity of ball 0 after) / (before).  Compare with e and with
+    ``analytic_contact_time(k_n, m/2, e)`` (``tc``)."""
+    from warpmill.engine import Simulation
+
+    s = scene(dim, **{"run.device": device, "mill.gravity": 0.0, "liner.kind": "plain",
+                      "materials.ball_ball.restitution": e, "time.integrator": integrator,
+                      "materials.ball_ball.friction": 0.0, "materials.ball_liner.friction": 0.0,
+                      "time.steps_per_contact": steps_per_contact})
+    r = d / 2
+    z = 0.2 if dim == "3d" else 0.0
+    sim = Simulation(s, positions=[[-r - gap / 2, 0.0, z], [r + gap / 2, 0.0, z]],
+                     velocities=[[speed, 0.0, 0.0], [-speed, 0.0, 0.0]], threads=1)
+    v_before = sim.state_numpy()[1][0, 0]
+    steps, n = 0, 0
+    while n < max_steps:
+        sim.step(1)
+        n += 1
+        x, v, _ = sim.state_numpy()
+        if np.linalg.norm(x[1] - x[0]) < d:
+            steps += 1
+        elif steps:
+            break
+    else:
+        raise AssertionError(f"no complete contact in {max_steps} steps")
+    sim.close()
+    return {"restitution": -v[0, 0] / v_before, "steps": steps, "dt": sim.dt,
+            "tc": analytic_contact_time(s.materials.ball_ball.kn, sphere_mass(d, s.media.density) / 2, e)}

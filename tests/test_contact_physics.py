@@ -6,47 +6,53 @@ import math
 
 import numpy as np
 import pytest
+import warp as wp
 
-from helpers import analytic_contact_time, box_polyline, scene, sphere_mass
+from helpers import analytic_contact_time, box_polyline, head_on_impact, scene, sphere_mass
 from warpmill.engine import Simulation
 
+wp.init()
 D = 0.03
 R = D / 2
 
 
-def _impact(sim, i_ball, axis, n_max=20000):
-    """Step until ball i_ball's velocity along ``axis`` settles after one contact;
-    returns (v_before, v_after, contact_steps)."""
+def _impact(sim, i_ball, axis, touching, n_max=20000):
+    """Step until ball i_ball has made one contact, judged from its position by
+    ``touching(x)`` (the geometry of the wall); returns (v_before, v_after, contact_steps)
+    with the velocities along ``axis``."""
     v_before = sim.state_numpy()[1][i_ball] @ axis
     in_contact = 0
-    started = False
     for _ in range(n_max):
         sim.step(1)
-        touching = np.any(np.abs(sim.force.numpy()) > 0)
-        if touching:
-            started = True
+        if touching(sim.state_numpy()[0][i_ball]):
             in_contact += 1
-        elif started:
+        elif in_contact:
             break
+    assert in_contact, "no contact"
     return v_before, sim.state_numpy()[1][i_ball] @ axis, in_contact
 
 
+def _on_shell(x, shell=0.2):
+    return math.hypot(x[0], x[1]) > shell - R
+
+
+DEVICES = ["cpu", pytest.param("cuda:0", marks=[
+    pytest.mark.cuda, pytest.mark.skipif(not wp.is_cuda_available(), reason="no CUDA device")])]
+
+
+@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("dim,integrator", [("2d", "verlet"), ("3d", "verlet"), ("2d", "symplectic_euler")])
 @pytest.mark.parametrize("e", [0.1, 0.4, 0.9])
-def test_head_on_ball_ball(dim, integrator, e):
-    s = scene(dim, **{"mill.gravity": 0.0, "liner.kind": "plain", "materials.ball_ball.restitution": e,
-                      "time.integrator": integrator,
-                      "materials.ball_ball.friction": 0.0, "materials.ball_liner.friction": 0.0,
-                      "time.steps_per_contact": 1000.0})
-    z = 0.2 if dim == "3d" else 0.0
-    x = [[-R - 0.002, 0.0, z], [R + 0.002, 0.0, z]]
-    v = [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]
-    sim = Simulation(s, positions=x, velocities=v, threads=1)
-    v0, v1, n = _impact(sim, 0, np.array([1.0, 0, 0]))
-    assert v1 / v0 == pytest.approx(-e, rel=5e-3)  # symplectic Euler: O(dt/t_c) error
-    m = sphere_mass(D)
-    tc = analytic_contact_time(4e5, m / 2, e)
-    assert n * sim.dt == pytest.approx(tc, abs=2 * sim.dt)
+def test_head_on_ball_ball(device, dim, integrator, e):
+    """Restitution e and contact time t_c = pi / (omega_n sqrt(1 - zeta^2)), omega_n = sqrt(k_n / m*),
+    m* = m / 2, measured from the positions: the steps with the centres closer than d."""
+    r = head_on_impact(device, dim, e, integrator)
+    # one impact: the step that ends the contact carries the full dashpot force, so the
+    # restitution jumps by O(2 zeta omega_n dt) (~0.3 % at e = 0.1, t_c / dt = 1000) with the
+    # phase of the contact between steps; symplectic Euler's dashpot also lags half a step
+    assert r["restitution"] == pytest.approx(e, rel=1e-2 if integrator == "symplectic_euler" else 5e-3)
+    tc = analytic_contact_time(4e5, sphere_mass(D) / 2, e)
+    assert r["steps"] * r["dt"] == pytest.approx(tc, abs=2 * r["dt"])
 
 
 @pytest.mark.parametrize("dim", ["2d", "3d"])
@@ -59,8 +65,8 @@ def test_head_on_ball_shell(dim, e):
     x = [[0.0, -(0.2 - R - 0.002), z]]
     v = [[0.0, -1.0, 0.0]]
     sim = Simulation(s, positions=x, velocities=v, threads=1)
-    v0, v1, n = _impact(sim, 0, np.array([0, 1.0, 0]))
-    assert v1 / v0 == pytest.approx(-e, rel=5e-3)  # symplectic Euler: O(dt/t_c) error
+    v0, v1, n = _impact(sim, 0, np.array([0, 1.0, 0]), _on_shell)
+    assert v1 / v0 == pytest.approx(-e, rel=5e-3)  # one impact: O(zeta omega_n dt), see above
     tc = analytic_contact_time(4e5, sphere_mass(D), e)
     assert n * sim.dt == pytest.approx(tc, abs=2 * sim.dt)
 
@@ -71,8 +77,10 @@ def test_head_on_end_wall_3d():
     s = scene("3d", **{"mill.gravity": 0.0, "liner.kind": "plain", "materials.ball_liner.restitution": e,
                        "materials.ball_liner.friction": 0.0, "time.steps_per_contact": 1000.0})
     sim = Simulation(s, positions=[[0.0, 0.0, R + 0.002]], velocities=[[0.0, 0.0, -1.0]], threads=1)
-    v0, v1, n = _impact(sim, 0, np.array([0, 0, 1.0]))
-    assert v1 / v0 == pytest.approx(-e, rel=5e-3)  # symplectic Euler: O(dt/t_c) error
+    v0, v1, n = _impact(sim, 0, np.array([0, 0, 1.0]), lambda x: x[2] < R)
+    assert v1 / v0 == pytest.approx(-e, rel=5e-3)  # one impact: O(zeta omega_n dt), see above
+    tc = analytic_contact_time(4e5, sphere_mass(D), e)
+    assert n * sim.dt == pytest.approx(tc, abs=2 * sim.dt)
 
 
 @pytest.mark.parametrize("dim,k_rot", [("2d", 0.5), ("3d", 0.4)])
@@ -121,8 +129,9 @@ def test_incline_roll_or_slide(dim, k_rot, tilt):
 
 
 def test_energy_conserved_elastic_frictionless():
-    """e = 1, mu = 0: kinetic + potential + elastic energy stays within 0.5 %
-    over hundreds of collisions (symplectic Euler keeps it bounded)."""
+    """e = 1, mu = 0: kinetic + potential + elastic energy stays within 0.5 % of the kinetic
+    energy given to the balls, over hundreds of collisions counted from the geometry
+    (a pair or a ball and the shell coming into overlap)."""
     s = scene("2d", **{"liner.kind": "plain", "materials.ball_ball.restitution": 1.0,
                        "materials.ball_liner.restitution": 1.0, "materials.ball_ball.friction": 0.0,
                        "materials.ball_liner.friction": 0.0, "media.count": 40,
@@ -133,21 +142,31 @@ def test_energy_conserved_elastic_frictionless():
     v = np.zeros_like(x)
     v[:, :2] = rng.normal(0, 1.0, size=(len(x), 2))
     sim = Simulation(s, positions=x, velocities=v, threads=1)
+    m = sphere_mass(D)
+    ke_given = 0.5 * m * np.sum(v**2)  # the energy scale: what the dashpots would take away
+    iu = np.triu_indices(len(x), 1)
 
     def total():
         ke, pe, el = sim.energies()
         return float(ke[0] + pe[0] + el[0])
 
+    def touching():
+        p = sim.state_numpy()[0][:, :2]
+        pairs = np.linalg.norm(p[:, None] - p[None], axis=-1)[iu] < D
+        return np.concatenate([pairs, np.hypot(p[:, 0], p[:, 1]) > 0.2 - R])
+
     e0 = total()
-    n_contacts = 0
-    worst = 0.0
-    for _ in range(40):
-        sim.step(500)
-        worst = max(worst, abs(total() - e0) / e0)
-        n_contacts += int(np.count_nonzero(np.abs(sim.force.numpy()).sum(1) > 1e-9))
-    sim.take_accumulators()
+    collisions, prev, worst = 0, touching(), 0.0
+    # a contact lasts t_c = 40 steps: looking every 10 steps sees every collision
+    for k in range(2000):
+        sim.step(10)
+        now = touching()
+        collisions += int(np.count_nonzero(now & ~prev))
+        prev = now
+        if k % 20 == 0:
+            worst = max(worst, abs(total() - e0) / ke_given)
     assert worst < 5e-3
-    assert n_contacts > 100
+    assert collisions > 100
 
 
 def test_ball_at_rest_on_shell_stays_at_rest():
@@ -186,7 +205,7 @@ def test_clipped_normal_force_restitution():
     sim = Simulation(s, positions=[[-R - 0.002, 0, 0], [R + 0.002, 0, 0]],
                      velocities=[[1.0, 0, 0], [-1.0, 0, 0]], threads=1)
     assert sim.features.clip_normal
-    v0, v1, n = _impact(sim, 0, np.array([1.0, 0, 0]))
+    v0, v1, n = _impact(sim, 0, np.array([1.0, 0, 0]), lambda x: x[0] > -R)  # ball 1 mirrors ball 0
     expected = _clipped_restitution(e, 4e5, sphere_mass(D) / 2)
     assert expected > 1.3 * e  # clipping matters at low e
     assert -v1 / v0 == pytest.approx(expected, rel=5e-3)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from helpers import analytic_contact_time, scene, sphere_mass, untracked_touching_pairs
+from helpers import analytic_contact_time, head_on_impact, scene, sphere_mass, untracked_touching_pairs
 from warpmill.engine import Simulation
 from warpmill.run import run
 
@@ -30,23 +30,15 @@ def test_cpu_and_cuda_agree_on_one_seed(dim):
     np.testing.assert_allclose(acc_a[1] + acc_a[2], acc_b[1] + acc_b[2], rtol=2e-2)
 
 
-def test_cuda_head_on_restitution():
-    e = 0.4
-    s = scene("3d", **{"run.device": "cuda:0", "mill.gravity": 0.0, "liner.kind": "plain",
-                       "materials.ball_ball.friction": 0.0, "time.steps_per_contact": 1000.0})
-    r = 0.015
-    sim = Simulation(s, positions=[[-r - 0.002, 0, 0.2], [r + 0.002, 0, 0.2]],
-                     velocities=[[1.0, 0, 0], [-1.0, 0, 0]])
-    steps = 0
-    while True:
-        sim.step(50)
-        steps += 50
-        x, v, _ = sim.state_numpy()
-        if v[0, 0] < 0 and x[1, 0] - x[0, 0] > 2 * r + 0.002:  # bounced and apart
-            break
-        assert steps < 100000
-    assert v[0, 0] / 1.0 == pytest.approx(-e, rel=5e-3)
-    assert analytic_contact_time(4e5, sphere_mass(0.03) / 2, e) > 0
+@pytest.mark.parametrize("e", [0.1, 0.4, 0.9])
+def test_cuda_head_on_restitution_and_contact_time(e):
+    """On the GPU: restitution e and contact time t_c = pi / (omega_n sqrt(1 - zeta^2)),
+    omega_n = sqrt(k_n / m*), m* = m / 2, counted as the steps with the centres closer than d
+    (the measurement of test_contact_physics.test_head_on_ball_ball, CPU and GPU)."""
+    r = head_on_impact("cuda:0", "3d", e)
+    assert r["restitution"] == pytest.approx(e, rel=5e-3)  # one impact: O(zeta omega_n dt)
+    tc = analytic_contact_time(4e5, sphere_mass(0.03) / 2, e)
+    assert r["steps"] * r["dt"] == pytest.approx(tc, abs=2 * r["dt"])
 
 
 def test_cuda_reference_mill_power_matches_cpu():
