@@ -258,7 +258,9 @@ def sweep(grid, outdir, base=None, *, seeds=None, workers=None, batch: int = 16,
     command line); ``base``: the Scene (or scene file) every point starts from (None: the reference
     mill); ``seeds``: K seeds per point (``run.seed = 0 .. K-1``); ``workers``: local worker
     processes (default: the cores); ``scheduler``: an existing Dask scheduler ("tcp://host:port").
-    Running it again skips finished runs and retries failed ones.  This is
+    Running it again skips finished runs and retries failed ones.  In a script, call it under
+    ``if __name__ == "__main__":``: the local cluster's worker processes start by importing the
+    main module again (Python's "spawn" start method).  This is
     ``warpmill.sweep.expand_grid`` then ``warpmill.sweep.run_sweep`` (see ``warpmill.sweep``).
 
     Example (two short runs in one batch, a few seconds)::
