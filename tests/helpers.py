@@ -85,3 +85,42 @@ def head_on_impact(device="cpu", dim="2d", e=0.4, integrator="verlet", steps_per
     sim.close()
     return {"restitution": -v[0, 0] / v_before, "steps": steps, "dt": sim.dt,
             "tc": analytic_contact_time(s.materials.ball_ball.kn, sphere_mass(d, s.media.density) / 2, e)}
+
+
+def contact_under_gravity(v0, k, m, e, g):
+    """A ball landing at speed v0 on a fixed wall with weight m g pressing it in: the exact
+    solution of m x'' = -k x - c x' + m g (x the overlap, c = 2 zeta sqrt(m k)) from x = 0,
+    x' = v0 to the next x = 0.  Returns (duration [s], exit speed [m/s]); without gravity
+    these are t_c and e v0."""
+    le = math.log(e)
+    zeta = -le / math.sqrt(math.pi**2 + le * le)
+    wn = math.sqrt(k / m)
+    wd = wn * math.sqrt(1.0 - zeta * zeta)
+    xs = g / wn**2  # static overlap
+    a, b = -xs, (v0 - zeta * wn * xs) / wd  # x = xs + exp(-zeta wn t) (a cos wd t + b sin wd t)
+
+    def x(t):
+        return xs + math.exp(-zeta * wn * t) * (a * math.cos(wd * t) + b * math.sin(wd * t))
+
+    lo, hi = 0.5 * math.pi / wd, 1.5 * math.pi / wd
+    assert x(lo) > 0 > x(hi)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if x(mid) > 0 else (lo, mid)
+    t = lo
+    xd = math.exp(-zeta * wn * t) * ((wd * b - zeta * wn * a) * math.cos(wd * t)
+                                     - (wd * a + zeta * wn * b) * math.sin(wd * t))
+    return t, -xd
+
+
+def bouncing_ball(h, n, k, m, e, g=9.81):
+    """A ball released at rest with its lowest point h above a fixed floor, bouncing n times
+    (free flight between the contacts, ``contact_under_gravity`` in them).  Returns one row
+    per impact: (t0 first touch [s], t1 separation [s], impact energy 1/2 m v^2 [J],
+    energy dissipated in the contact [J], exit speed [m/s])."""
+    v, t, rows = math.sqrt(2 * g * h), math.sqrt(2 * h / g), []
+    for _ in range(n):
+        tc, u = contact_under_gravity(v, k, m, e, g)
+        rows.append((t, t + tc, 0.5 * m * v * v, 0.5 * m * (v * v - u * u), u))
+        t, v = t + tc + 2 * u / g, u
+    return np.array(rows)
