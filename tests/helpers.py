@@ -124,3 +124,12 @@ def bouncing_ball(h, n, k, m, e, g=9.81):
         rows.append((t, t + tc, 0.5 * m * v * v, 0.5 * m * (v * v - u * u), u))
         t, v = t + tc + 2 * u / g, u
     return np.array(rows)
+
+
+def liner_springs(sim):
+    """The liner contacts each ball keeps in its slots, with their tangential springs [m]:
+    {(ball, liner element id): spring} (the liner counterpart of ``Simulation.pair_springs``)."""
+    ids = sim.walls.wall_id.numpy()
+    hist = sim.walls.wall_hist.numpy().astype(np.float64)
+    ii, kk = np.nonzero(ids >= 0)
+    return {(int(i), int(ids[i, k])): hist[i, k] for i, k in zip(ii, kk)}

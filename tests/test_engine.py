@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import warp as wp
 
-from helpers import scene, untracked_touching_pairs
+from helpers import liner_springs, scene, untracked_touching_pairs
 from warpmill.engine import Simulation
 from warpmill.kernels.ball_ball import make_all_pairs_kernel
+from warpmill.schema import FIRST_ELEMENT_ID, SHELL_ID
 
 DIMS = ["2d", "slab", "3d"]
 
@@ -147,18 +148,80 @@ def test_history_survives_rebuild():
         np.testing.assert_array_equal(before[key], after[key])
 
 
+def _liner_overlaps(x, theta, radius, geometry, margin, corners):
+    """{(ball, element id)} of the balls overlapping the shell, a lifter face (where the ball
+    projects on it) or, with ``corners``, a lifter corner by more than ``margin`` [m]; the
+    liner turned by theta."""
+    c, s = np.cos(theta), np.sin(theta)
+    p = np.stack([c * x[:, 0] + s * x[:, 1], -s * x[:, 0] + c * x[:, 1]], 1)
+    rho = np.hypot(x[:, 0], x[:, 1])
+    out = {(int(i), SHELL_ID) for i in np.flatnonzero(radius - (geometry.shell_radius - rho) > margin)}
+    a, b = geometry.segments[:, 0], geometry.segments[:, 1]
+    e = b - a
+    t = np.einsum("nkd,kd->nk", p[:, None, :] - a[None], e) / np.einsum("kd,kd->k", e, e)
+    dist = np.linalg.norm(p[:, None, :] - (a[None] + t[..., None] * e[None]), axis=2)
+    hit = (t > 0) & (t < 1) & (radius[:, None] - dist > margin)
+    out |= {(int(i), FIRST_ELEMENT_ID + int(k)) for i, k in zip(*np.nonzero(hit))}
+    if corners:
+        dist = np.linalg.norm(p[:, None, :] - geometry.points[None], axis=2)
+        first = FIRST_ELEMENT_ID + len(geometry.segments)
+        out |= {(int(i), first + int(k)) for i, k in zip(*np.nonzero(radius[:, None] - dist > margin))}
+    return out
+
+
 def test_liner_slot_overflow_grows_and_keeps_contacts():
-    sim = _run_mill("2d", 10, threads=1)
-    # a ball wedged between shell and a lifter face touches two liner elements
-    sim2 = Simulation(scene("2d"), positions=sim.model.x0, threads=1)
-    sim2.wall_id = wp.full((sim2.model.n_balls, 1), -1, dtype=wp.int32)
-    sim2.wall_hist = wp.zeros((sim2.model.n_balls, 1), dtype=sim2.vec3)
-    sim2.n_slots = 1
-    sim2._launches = {}
-    sim2.set_omega(scene("2d").omega())
-    sim2.step(20000)
-    assert sim2.n_slots >= 2
-    assert np.all(np.isfinite(sim2.state_numpy()[0]))
+    """One liner slot per ball.  The first ball to meet a second liner element while its slot
+    holds another (two at once, or handing over from one to the next: a slot is freed at the
+    end of the step) overflows it.  Against the same mill with 4 slots, step by step: up to and
+    including that step the runs are the same (the contact that found no slot is computed
+    without history, as a fresh one is); after it the slots have grown and hold every contact
+    they held with its spring; one step later the lost contact has a slot again and every
+    other spring agrees.  Then every ball pressed against the shell and a lifter face at once
+    keeps both in its slots, and the slots hold nothing else."""
+    s = scene("2d")
+    a = Simulation(s, threads=1, liner_slots=1)
+    b = Simulation(s, threads=1, liner_slots=4)
+    for sim in (a, b):
+        sim.set_omega(s.omega())
+    for _ in range(20000):
+        before = liner_springs(a)
+        a.step(1)
+        b.step(1)
+        if a.n_slots > 1:
+            break
+    assert a.n_slots == 2 and a.n_slot_overflows == 1 and b.n_slots == 4
+    for u, v in zip(a.state_numpy(), b.state_numpy()):
+        np.testing.assert_allclose(u, v, rtol=0, atol=1e-9)
+    ka, kb = liner_springs(a), liner_springs(b)
+    lost = set(kb) - set(ka)
+    assert lost and set(ka) <= set(kb)
+    assert any(np.any(ka[c] != 0) for c in ka)  # lasting contacts with springs are among them
+    for c in ka:
+        np.testing.assert_allclose(ka[c], kb[c], rtol=0, atol=1e-12)
+    for i, e in lost:  # it found its ball's slot taken by another element
+        assert any(j == i and f != e for j, f in before)
+    a.step(1)
+    b.step(1)
+    ka, kb = liner_springs(a), liner_springs(b)
+    assert set(ka) == set(kb)
+    for c in set(ka) - lost:
+        np.testing.assert_allclose(ka[c], kb[c], rtol=0, atol=1e-12)
+    # two contacts at once: after a step the slots hold the contacts of the positions it
+    # started from (pressed into the shell or a face by > 1 um), and no element the ball
+    # no longer touches (a slot is freed when its contact ends)
+    geometry, radius = s.geometry(), a.model.radius
+    doubles = 0
+    for _ in range(10000):
+        x, theta = a.state_numpy()[0], a.liner_angle()[0]
+        a.step(1)
+        now = _liner_overlaps(x, theta, radius, geometry, 1e-6, corners=False)
+        held = set(liner_springs(a))
+        assert now <= held <= _liner_overlaps(x, theta, radius, geometry, -1e-6, corners=True)
+        balls = [i for i, _ in now]
+        doubles += len(balls) - len(set(balls))
+        if doubles >= 50:
+            break
+    assert doubles >= 50
 
 
 def test_fill_is_reproducible_from_the_seed_and_does_not_overlap():
