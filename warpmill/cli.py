@@ -5,7 +5,8 @@
 
 Options of ``run``: ``--set section.key=value`` (repeatable; the value is TOML,
 a bare word is a string, ``none`` unsets an optional field), ``--out run.h5``
-(HDF5 run file; an existing file is refused unless ``--overwrite``),
+(HDF5 run file; an existing file is refused unless ``--overwrite``; ``run.xmf`` and
+``run.xmf.h5`` for ParaView are written beside it, see ``warpmill export``),
 ``--json`` (summary as JSON on stdout; everything else goes to stderr),
 ``--device cpu|cuda|cuda:N`` (overrides run.device), ``--no-progress``.
 
@@ -182,9 +183,26 @@ def _make_writer(args, scene, sim, series_names):
         raise UserError(f"--out {args.out}: cannot create the HDF5 file: {e}") from None
 
 
+def _paraview_beside(args, check: bool = False) -> str | None:
+    """run.xmf (+ run.xmf.h5) beside --out for ParaView (warpmill/export.py). ``check``: refuse
+    existing ones as --out itself is; else write them, reporting a failure (the run file stays)."""
+    from .export import ExportError, check_free, write_xdmf, xdmf_paths
+
+    try:
+        if check:
+            return check_free(xdmf_paths(args.out), args.overwrite, f"--out {args.out}: ParaView file")
+        return write_xdmf(args.out, overwrite=True)[0]
+    except (ExportError, OSError) as e:
+        if check:
+            raise UserError(str(e)) from None
+        print(f"warpmill: no ParaView file written beside {args.out}: {e}", file=sys.stderr)
+
+
 def cmd_run(args) -> int:
     scene = _load_scene(args)
     _check_out(args)
+    if args.out:
+        _paraview_beside(args, check=True)
     _quiet_warp()
     with _stdout_to_stderr(args.json):
         _check_device(scene)
@@ -217,8 +235,10 @@ def cmd_run(args) -> int:
             status = "unstable" if isinstance(e, InstabilityError) else "interrupted"
             if writer is not None:
                 writer.close(status=status)
+                xmf = _paraview_beside(args) if writer.n_frames else None
                 kept = (f"; {args.out} closed with status '{status}' "
-                        f"({writer.n_series} samples, {writer.n_frames} frames kept)")
+                        f"({writer.n_series} samples, {writer.n_frames} frames kept"
+                        + (f"; ParaView: {xmf})" if xmf else ")"))
             if isinstance(e, KeyboardInterrupt):
                 print(f"\nwarpmill: interrupted{kept}", file=sys.stderr)
                 return 130
@@ -232,14 +252,43 @@ def cmd_run(args) -> int:
             if bar is not None:
                 bar.close()
         summary = dict(res.summary, out=args.out)
+        xmf = None
         if writer is not None:
             writer.write_summary(summary)
             writer.close()
+            xmf = _paraview_beside(args)
     if args.json:
         sys.stdout.write(summary_json(summary) + "\n")
         sys.stdout.flush()
-    _print_summary(json_safe(summary), args.out)
+    _print_summary(json_safe(summary), f"{args.out} (ParaView: {xmf})" if args.out and xmf else args.out)
     return 0
+
+
+def cmd_export(args) -> int:
+    """``warpmill export run.h5 --xdmf | --vtk DIR``: files for ParaView (warpmill/export.py)."""
+    from .export import ExportError, export_run
+
+    try:
+        for path in export_run(args.run, xdmf=args.xdmf, vtk_dir=args.vtk, overwrite=args.overwrite):
+            print(f"warpmill: wrote {path}", file=sys.stderr)
+    except ExportError as e:
+        raise UserError(str(e)) from None
+    return 0
+
+
+def _add_export_parser(sub) -> None:
+    e = sub.add_parser("export", help="write a run for ParaView: XDMF (run.xmf) or VTK files",
+                       description="--xdmf: run.xmf beside the run file (and run.xmf.h5, its derived data); "
+                                   "ParaView opens it as time series of the balls (radius, velocity, speed, "
+                                   "spin, world) and of the turning liner. --vtk DIR: a .vtu per frame for the "
+                                   "balls and one for the liner, and DIR/<run>.pvd, the series. The run file is "
+                                   "only read (also a killed or running run's).",
+                       epilog="exit status: 0 done, 2 user error (no such run file, outputs exist)")
+    e.add_argument("run", help="run file (HDF5, from warpmill run --out)")
+    e.add_argument("--xdmf", action="store_true", help="write run.xmf and run.xmf.h5 beside the run file")
+    e.add_argument("--vtk", metavar="DIR", help="write VTK XML files into DIR (new or empty)")
+    e.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    e.set_defaults(func=cmd_export)
 
 
 def cmd_sweep(args) -> int:
@@ -364,13 +413,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene field, e.g. --set mill.speed_percent_critical=80 (repeatable)")
     r.add_argument("--out", metavar="RUN.h5", help="HDF5 results file (refused if it exists, see --overwrite)")
-    r.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing --out file (and its run.xmf)")
     r.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     r.add_argument("--device", help="cpu, cuda or cuda:N (overrides run.device)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
     _add_sweep_parser(sub)
     _add_view_render_parsers(sub)
+    _add_export_parser(sub)
     from .cli_tools import add_accuracy_parser, add_bench_parser, add_report_parser
 
     add_report_parser(sub)
