@@ -1,6 +1,7 @@
 """Scene-specialised kernels: a scene compiles and launches only the physics it uses."""
 
 import pytest
+import warp as wp
 
 from helpers import scene
 from warpmill.engine import Simulation
@@ -46,12 +47,15 @@ def test_events_only_when_asked():
 
 
 def test_absent_features_are_compiled_out():
-    """The generated code of the plain frictionless drum is much smaller than that of
-    a lifter mill with friction and events: the absent terms are not in it."""
+    """The generated code of the plain frictionless drum leaves out what it does not use:
+    Warp writes each Python source line into the generated C++ as a comment, so the terms of
+    the lifter faces, the tangential spring and the event logging are in the code of a lifter
+    mill with friction and events and not in the drum's, which is much smaller."""
     plain = make_step_kernel(Features(dim=3, friction=False, segments=False, endwalls=True))
     full = make_step_kernel(Features(dim=3, friction=True, segments=True, endwalls=True, events=True))
-    try:
-        size = [len(k.module._run_codegen(dict(k.module.options), True)[0]) for k in (plain, full)]
-    except Exception as e:  # private Warp API: skip rather than fail if it moves
-        pytest.skip(f"Warp codegen not reachable: {e}")
-    assert size[0] < 0.6 * size[1]
+    if not hasattr(plain.module, "_run_codegen"):  # private Warp API: the one reason to skip
+        pytest.skip(f"Warp {wp.__version__} has no Module._run_codegen")
+    src = [k.module._run_codegen(dict(k.module.options), True)[0] for k in (plain, full)]
+    for term in ("seg_param(", "h_new", "emit("):  # lifter faces, tangential spring, events
+        assert term in src[1] and term not in src[0], term
+    assert len(src[0]) < 0.6 * len(src[1])
