@@ -57,9 +57,15 @@ def test_energy_and_incline_errors():
     roll = A.incline(10.0, "verlet", "float64", tilt=20.0, duration=0.05)
     assert roll["benchmark"] == "incline_roll" and roll["rolls"]
     assert roll["acceleration_exact"] == pytest.approx(9.81 * math.sin(math.radians(20)) / 1.5)
-    # the soft contact rolls on r - overlap: the only difference from the rigid value
-    assert roll["acceleration_error"] == pytest.approx(1.13e-4, rel=0.05)
-    assert roll["acceleration_error_soft"] < 1e-9
+    # the soft contact rolls on r - overlap, the static overlap m g cos(theta) / k_n: the only
+    # difference from the rigid value, a = g sin(theta) / (1 + 1/2 (r / (r - overlap))^2)
+    th, r = math.radians(20), 0.015
+    overlap = 7800.0 * math.pi * 0.03**3 / 6 * 9.81 * math.cos(th) / 4e5
+    soft = 9.81 * math.sin(th) / (1 + 0.5 * (r / (r - overlap)) ** 2)
+    rigid = 9.81 * math.sin(th) / 1.5
+    assert roll["acceleration"] == pytest.approx(soft, rel=1e-8)
+    assert roll["acceleration_soft"] == pytest.approx(soft, rel=1e-12) and roll["acceleration_error_soft"] < 1e-8
+    assert roll["acceleration_error"] == pytest.approx((rigid - soft) / rigid, rel=1e-3)
     slide = A.incline(10.0, "verlet", "float64", tilt=60.0, duration=0.05)
     assert slide["benchmark"] == "incline_slide" and not slide["rolls"]
     th = math.radians(60)
