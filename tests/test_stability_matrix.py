@@ -74,10 +74,15 @@ def test_extreme_case_stays_physical_slow(name, fields):
 
 
 def test_still_mill_settles_and_stays_at_rest():
+    """At 0 % critical the charge comes to rest in static equilibrium: the liner's torque on it
+    balances that of its weight, T = M g x_com (its power, omega T, is 0 whatever T is)."""
     sim, res = _physical(**{"mill.speed_percent_critical": 0.0, "time.settle": 0.6})
-    assert abs(res.steady[0]["power_torque"]) < 1e-6
+    mg = sim.model.mass.sum() * 9.81
+    x_com = sim.centre_of_mass()[0, 0]
+    assert abs(x_com) > 1e-3  # a pile off the axis: the torque is not 0
+    assert res.steady[0]["torque"] == pytest.approx(mg * x_com, rel=1e-3)
     ke, pe, _ = sim.energies()
-    assert ke[0] < 1e-5 * pe.std() + 1e-6  # no motion left
+    assert ke[0] < 1e-6 * mg * 2 * sim.model.radius.max()  # no motion left: < 1e-6 x lifting the charge by d
     x0 = sim.state_numpy()[0]
     sim.step(5000)
     assert np.abs(sim.state_numpy()[0] - x0).max() < 1e-5
