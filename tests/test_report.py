@@ -13,6 +13,7 @@ import pytest
 from warpmill.cli import main
 from warpmill.report import FIGURES, make_report, study_scenes
 from warpmill.report.data import chord_angles, plot_angle
+from warpmill.report import figures as F
 from warpmill.report.figures import image_stats
 from warpmill.scene import default_scene
 from warpmill.sweep import expand_grid, run_sweep
@@ -21,7 +22,7 @@ TINY = ["time.revolutions=1.5", "time.settle=0.05", "time.steady_start_rev=0.5",
         "time.steps_per_contact=10", "time.sample_interval=0.01", "time.frame_interval=0.02", "run.events=true"]
 
 FIG_NAMES = [FIGURES["fig2"].format(lifter="45"), FIGURES["fig2"].format(lifter="75"), FIGURES["table2"],
-             FIGURES["fig3"], FIGURES["fig6"], FIGURES["fig7"], FIGURES["dims"]]
+             FIGURES["fig3"], FIGURES["fig6"], FIGURES["fig7"], FIGURES["fig7_dissipated"], FIGURES["dims"]]
 
 
 @pytest.fixture(scope="module")
@@ -41,10 +42,34 @@ def sweep_dir(tmp_path_factory):
     return out
 
 
-def test_report_writes_every_figure_and_the_report(sweep_dir, tmp_path, capsys):
-    out = tmp_path / "report"
-    assert main(["report", str(sweep_dir), "-o", str(out)]) == 0
-    assert "report.md" in capsys.readouterr().out
+def checked_saves(monkeypatch, problems):
+    """Make every figure the report saves record its text problems (``F.text_problems``) in ``problems``."""
+    save = F._save
+
+    def checked(fig, path, footnote=None):
+        out = save(fig, path, footnote)
+        problems[os.fspath(path)] = F.text_problems(fig)
+        return out
+
+    monkeypatch.setattr(F, "_save", checked)
+
+
+@pytest.fixture(scope="module")
+def report(sweep_dir, tmp_path_factory):
+    """``warpmill report`` of the test sweep: (folder, stdout, {figure path: text problems})."""
+    import contextlib
+    import io
+
+    out, problems, stdout = tmp_path_factory.mktemp("report"), {}, io.StringIO()
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(stdout):
+        checked_saves(mp, problems)
+        assert main(["report", str(sweep_dir), "-o", str(out)]) == 0
+    return out, stdout.getvalue(), problems
+
+
+def test_report_writes_every_figure_and_the_report(report):
+    out, stdout, _ = report
+    assert "report.md" in stdout
     text = (out / "report.md").read_text()
     for name in FIG_NAMES:
         p = out / name
@@ -75,6 +100,76 @@ def test_report_writes_every_figure_and_the_report(sweep_dir, tmp_path, capsys):
         assert float(r["power_torque_W"]) > 0
         if r["dimension"] == "2d":
             assert 150 < float(r["toe_deg"]) < 300 and -60 < float(r["shoulder_deg"]) < 120
+
+
+def subset(sweep_dir, folder, keep):
+    """A sweep folder with the index rows of ``sweep_dir`` that ``keep(row)`` accepts (runs linked)."""
+    folder.mkdir()
+    os.symlink(os.path.join(sweep_dir, "runs"), folder / "runs")
+    with open(os.path.join(sweep_dir, "index.csv"), newline="") as f:
+        reader = csv.DictReader(f)
+        rows = [r for r in reader if keep(r)]
+        cols = reader.fieldnames
+    with open(folder / "index.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        w.writerows(rows)
+    return folder
+
+
+def test_both_spectra_are_drawn_and_named(report):
+    """Figure 7 comes twice: (a) impact energy at first touch, (b) the dissipated energy the study speaks of;
+    the captions and the method say which is which."""
+    out, _, _ = report
+    assert (out / FIGURES["fig7"]).is_file() and (out / FIGURES["fig7_dissipated"]).is_file()
+    text = (out / "report.md").read_text()
+    fig7 = text.split("## Figure 7")[1].split("\n## ")[0]
+    a, b = fig7.split(f"]({FIGURES['fig7_dissipated']})")[0], fig7.split(f"]({FIGURES['fig7_dissipated']})")[1]
+    assert "**Impact energy spectra**" in a and "½ m* v_n² at first touch" in a
+    assert "**Dissipated energy spectra**" in b and "the spectra the study speaks of" in b and "dissipated" in b
+    assert "**dissipated energy** spectrum" in text.split("## Method")[1]
+
+
+def test_every_figure_reads_at_a_glance(report, sweep_dir, tmp_path, monkeypatch):
+    """Every text of every figure (titles, labels, tick labels, legends, notes) lies inside the canvas and
+    overlaps no other text: the report of the test sweep, of its 30 mm runs alone (one panel: Figures 3 and 6
+    were too narrow for their titles) and Figures 3 and 6 with one to four panels."""
+    problems = dict(report[2])
+    checked_saves(monkeypatch, problems)
+    one = subset(sweep_dir, tmp_path / "one", lambda r: float(r["media.diameter"]) == 0.03)
+    make_report(one, tmp_path / "one_report")
+    title = ("bulk toe and shoulder — 2d mill D = 0.40 m, L = 0.4 m, 12 lifters, J = 30 %, steel 7800 kg/m³, "
+             "turning cw")
+    speeds = [30, 40, 50, 60, 70, 80, 90, 100]
+    for n in range(1, 5):
+        curves = {lf: (speeds, [200 + i for i in range(8)], [3] * 8, [60 - 10 * i for i in range(8)], [2] * 8)
+                  for lf in ("45", "75", "90")}
+        F.fig_toe_shoulder(tmp_path / f"fig6_{n}.png", [(s, curves) for s in (10, 15, 20, 30)[:n]], title,
+                           "Angles about the mill axis. " * 4, "cw")
+        power = {lf: (speeds, [50 + 10 * i for i in range(8)], [2] * 8) for lf in ("45", "75", "90")}
+        F.fig_power_vs_speed(tmp_path / f"fig3_{n}.png", [(s, power) for s in (10, 15, 20, 30)[:n]],
+                             title.replace("bulk toe and shoulder", "power draw (torque route)"), "Power. " * 30,
+                             "power draw (W, mill length L = 0.4 m)")
+    drawn = {os.path.basename(p) for p in problems}
+    assert set(FIGURES.values()) - {FIGURES["fig2"]} <= drawn and FIGURES["fig2"].format(lifter="45") in drawn
+    bad = {k: v for k, v in problems.items() if v}
+    assert not bad, "\n".join(f"{k}: {p}" for k, v in bad.items() for p in v)
+
+
+def test_text_problems_finds_a_title_off_the_canvas_and_overlaps():
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(3, 2), dpi=100)
+    ax = fig.subplots()
+    fig.suptitle("a title far too long for a figure three inches wide, running off both sides")
+    ax.text(0.5, 0.5, "one", transform=ax.transAxes)
+    ax.text(0.5, 0.5, "two", transform=ax.transAxes)
+    probs = F.text_problems(fig)
+    assert any("runs off the canvas" in p and "a title far too long" in p for p in probs), probs
+    assert any("'one' overlaps 'two'" in p for p in probs), probs
+    fig = Figure(figsize=(3, 2), dpi=100, layout="constrained")
+    fig.subplots().set_title("short")
+    assert F.text_problems(fig) == []
 
 
 def test_missing_lifter_and_sizes_give_notes_not_a_crash(sweep_dir, tmp_path):

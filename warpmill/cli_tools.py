@@ -122,8 +122,8 @@ def add_report_parser(sub) -> None:
         description="Read SWEEP_DIR/index.csv and runs/*.h5 (a `warpmill sweep` folder) and write PNG figures, "
                     "report.md and results.csv into --out: DEM frames, paths and PDPs of 30 mm balls (Figure 2), "
                     "the PDP grid at 75 %% critical (Table 2), power against speed (Figure 3), toe and shoulder "
-                    "(Figure 6), dynamic angle of repose (Table 3), impact energy spectra of 20 and 30 mm balls "
-                    "(Figure 7), and 2d/slab/3d power against the torque-arm estimate. Figures whose runs are "
+                    "(Figure 6), dynamic angle of repose (Table 3), impact and dissipated energy spectra of 20 and "
+                    "30 mm balls (Figure 7), and 2d/slab/3d power against the torque-arm estimate. Figures whose runs are "
                     "missing are drawn with what there is, or skipped, with a note naming the missing grid points. "
                     "With --run-study the reference sweep is run first (into SWEEP_DIR, default OUT/sweep; a "
                     "second call resumes it).",

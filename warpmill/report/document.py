@@ -256,9 +256,12 @@ class _Report(Sections):
                 "`warpmill.analysis.load.analyse_run` on the saved frames (docs/analysis_load.md).",
                 "- **Dynamic angle of repose**: the chord from toe to shoulder, and the least-squares free "
                 "surface of the cascading bed (cataracting balls left out).",
-                "- **Impact energy spectra**: each collision's impact energy ½ m* v_n² at first touch, its "
-                "frequency f_i (Hz), density d_i = f_i I_i (W) and cumulative D_j (W) per class "
-                "(`warpmill.analysis.spectra`, docs/spectra.md), over the steady window.",
+                "- **Energy spectra** (Figure 7), two of them: (a) the **impact energy** spectrum classes each "
+                "collision by its impact energy ½ m* v_n² at first touch; (b) the **dissipated energy** spectrum, "
+                "the one the study speaks of, by the energy the collision dissipated from first touch to "
+                "separation (dashpots and sliding; a long contact prorated to the window). Per class: frequency "
+                "f_i (Hz), density d_i = f_i I_i (W) and cumulative D_j (W) (`warpmill.analysis.spectra`, "
+                "docs/spectra.md), over the steady window.",
                 "- **Torque-arm estimate**: P = ω M g r_c sin α with the mean centre of mass of the charge "
                 "(r_c its distance from the axis, α its angle from the downward vertical towards the rising side), "
                 "per steady revolution; it is the balance route written with the measured charge shape.",

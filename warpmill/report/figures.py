@@ -41,14 +41,52 @@ def _new(w, h):
     return fig
 
 
+def _text_width(fig, text, fontsize) -> float:
+    """Width in pixels of one line of plain text drawn in the figure at ``fontsize`` points."""
+    from matplotlib.backends.backend_agg import RendererAgg
+    from matplotlib.font_manager import FontProperties
+
+    return RendererAgg(1, 1, fig.dpi).get_text_width_height_descent(text, FontProperties(size=fontsize),
+                                                                    ismath=False)[0]
+
+
+def _wrap(fig, text, fontsize, frac=0.96) -> str:
+    """``text`` broken into lines that fit ``frac`` of the figure's width (measured, not guessed):
+    first at its existing line breaks, then after " — " (a title's head and its scene), then
+    between words.  Text with mathtext ($...$) is left as it is."""
+    if "$" in text:
+        return text
+    room = frac * fig.get_figwidth() * fig.dpi
+    lines = []
+    for para in text.split("\n"):
+        parts = para.split(" — ")
+        if len(parts) > 1 and _text_width(fig, para, fontsize) > room:
+            parts = [p + " —" for p in parts[:-1]] + parts[-1:]
+        else:
+            parts = [para]
+        for part in parts:
+            cur = ""
+            for word in part.split(" "):
+                cand = f"{cur} {word}" if cur else word
+                if cur and _text_width(fig, cand, fontsize) > room:
+                    lines.append(cur)
+                    cur = word
+                else:
+                    cur = cand
+            lines.append(cur)
+    return "\n".join(lines)
+
+
+def _title(fig, text, fontsize=12):
+    """The figure's title, wrapped to its width."""
+    return fig.suptitle(_wrap(fig, text, fontsize), fontsize=fontsize)
+
+
 def _save(fig, path, footnote=None):
     """Save as PNG; the footnote goes under the axes (wrapped to the figure's width), placed by the
     constrained layout like an x label of the whole figure."""
     if footnote:
-        import textwrap
-
-        width = int(fig.get_figwidth() * 72 / 5.2)  # characters of 8.5 pt text (about 4.7 pt wide) per line
-        fig.supxlabel("\n".join(textwrap.wrap(footnote, width)), fontsize=8.5, color="0.25")
+        fig.supxlabel(_wrap(fig, footnote, 8.5), fontsize=8.5, color="0.25")
     fig.savefig(path, dpi=DPI, facecolor="white")
     return path
 
@@ -200,7 +238,7 @@ def fig_dem_paths_pdp(path, rows, title, footnote):
     if im is not None:
         fig.colorbar(im, ax=axs[:, 2].tolist(), shrink=0.8, label="occupancy (fraction of frames a cell holds a "
                                                                    "ball centre)")
-    fig.suptitle(title, fontsize=12)
+    _title(fig, title)
     return _save(fig, path, footnote)
 
 
@@ -222,7 +260,7 @@ def fig_pdp_grid(path, grid, sizes, lifters, title, footnote):
     if im is not None:
         fig.colorbar(im, ax=axs.ravel().tolist(), shrink=0.8,
                      label="occupancy (fraction of frames a cell holds a ball centre)")
-    fig.suptitle(title, fontsize=12)
+    _title(fig, title)
     return _save(fig, path, footnote)
 
 
@@ -231,7 +269,7 @@ def fig_power_vs_speed(path, panels, title, footnote, ylabel):
     """Figure 3: one panel per ball size, one curve per lifter.
     panels: [(size_mm, {lifter: (speeds, P, err)})]."""
     rows, cols = _grid(len(panels))
-    fig = _new(6.2 * cols, 4.4 * rows + 0.5)
+    fig = _new(max(6.2 * cols, 8.0), 4.4 * rows + 0.5)  # one panel: wide enough for its title
     axs = fig.subplots(rows, cols, squeeze=False, sharey=True)
     for k, (size, curves) in enumerate(panels):
         ax = axs.ravel()[k]
@@ -247,7 +285,7 @@ def fig_power_vs_speed(path, panels, title, footnote, ylabel):
     _floor_zero(axs.ravel()[:len(panels)])
     for ax in axs.ravel()[len(panels):]:
         ax.set_visible(False)
-    fig.suptitle(title, fontsize=12)
+    _title(fig, title)
     return _save(fig, path, footnote)
 
 
@@ -255,7 +293,7 @@ def fig_toe_shoulder(path, panels, title, footnote, direction):
     """Figure 6: one column per ball size; top row toe, bottom row shoulder, one curve per lifter.
     panels: [(size_mm, {lifter: (speeds, toe, toe_err, shoulder, shoulder_err)})]."""
     n = len(panels)
-    fig = _new(4.6 * n + 0.6, 8.2)
+    fig = _new(max(4.6 * n + 0.6, 7.5), 8.2)
     axs = fig.subplots(2, n, squeeze=False, sharex=True)
     side = "9 o'clock" if direction == "cw" else "3 o'clock"
     for k, (size, curves) in enumerate(panels):
@@ -270,15 +308,24 @@ def fig_toe_shoulder(path, panels, title, footnote, direction):
             ax.grid(alpha=0.3)
             ax.set_xlim(0, 105)
             ax.legend(fontsize=8.5)
-        top.set_ylabel("toe angle (°, 12 o'clock = 0°, 9 o'clock = 90°)")
-        bot.set_ylabel("shoulder angle (°, 12 o'clock = 0°, 9 o'clock = 90°)")
+        if k == 0:  # one label a row; the angle convention is in the title
+            top.set_ylabel("bulk toe angle (°)")
+            bot.set_ylabel("shoulder angle (°)")
         bot.set_xlabel("mill speed (% of critical)")
-    fig.suptitle(f"{title}\n(mill turns {direction}: the charge rises on the {side} side)", fontsize=12)
+    _title(fig, f"{title}\nangles about the mill axis, 12 o'clock = 0°, 9 o'clock = 90°; the mill turns {direction}: "
+                f"the charge rises on the {side} side")
     return _save(fig, path, footnote)
 
 
-def fig_spectra(path, spectra, title, footnote, ratio_text):
-    """Figure 7: rows ball-ball / ball-liner, columns frequency, density, cumulative density.
+SPECTRUM_X = {"impact": "impact energy class $I_i$ (J): ½ m* v_n² at first touch",
+              "dissipated": "dissipated energy class $I_i$ (J): energy a collision dissipates"}
+"""The x label of Figure 7 for each classed energy."""
+
+
+def fig_spectra(path, spectra, title, footnote, ratio_text, quantity="impact"):
+    """Figure 7: rows ball-ball / ball-liner, columns frequency, density, cumulative density of the
+    collisions classed by ``quantity`` ("impact": the impact energy at first touch; "dissipated":
+    the energy each collision dissipates).
     spectra: {size_mm: {group: {"x", "f", "f_err", "d", "d_err", "D", "D_err"}}}."""
     groups = ("ball-ball", "ball-liner")
     fig = _new(15, 9.2)
@@ -311,10 +358,10 @@ def fig_spectra(path, spectra, title, footnote, ratio_text):
             ax.set_ylabel(label)
             ax.set_title(f"{g} contacts" + (" (lifters and shell)" if g == "ball-liner" else ""), fontsize=10.5)
             ax.grid(alpha=0.3)
-            ax.set_xlabel("impact energy class $I_i$ (J)")
+            ax.set_xlabel(SPECTRUM_X[quantity], fontsize=9)
             if ax.lines:
                 ax.legend(fontsize=9)
-    fig.suptitle(title, fontsize=12)
+    _title(fig, title)
     tax = fig.add_subplot(gs[2, :])
     tax.axis("off")
     if ratio_text:
@@ -344,8 +391,55 @@ def fig_dimensions(path, by_dim, title, footnote, ylabel):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8.5, loc="upper left")
     _floor_zero((a, b))
-    fig.suptitle(title, fontsize=12)
+    _title(fig, title)
     return _save(fig, path, footnote)
+
+
+def drawn_texts(fig) -> list:
+    """[(text, extent)] of every text the figure draws (titles, labels, tick labels, legends,
+    annotations, footnote), with its window extent in pixels; draws the figure (Agg)."""
+    from unittest import mock
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.text import Text
+
+    if not isinstance(fig.canvas, FigureCanvasAgg):
+        FigureCanvasAgg(fig)
+    drawn, draw = [], Text.draw
+
+    def record(self, renderer):
+        draw(self, renderer)
+        if self.get_visible() and self.get_text().strip():
+            drawn.append(self)
+
+    with mock.patch.object(Text, "draw", record):
+        fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    return [(t, t.get_window_extent(renderer)) for t in dict.fromkeys(drawn)]
+
+
+def text_problems(fig, tol=1.0) -> list[str]:
+    """Texts that run off the canvas or overlap another text (by more than ``tol`` pixels each
+    way), as readable lines; an empty list for a figure that reads at a glance."""
+    texts = drawn_texts(fig)
+    w, h = fig.bbox.width, fig.bbox.height
+    out = []
+
+    def name(t):
+        s = " ".join(t.get_text().split())
+        return repr(s if len(s) <= 50 else s[:47] + "...")
+
+    for t, e in texts:
+        if e.x0 < -tol or e.y0 < -tol or e.x1 > w + tol or e.y1 > h + tol:
+            out.append(f"{name(t)} runs off the canvas: x {e.x0:.0f}..{e.x1:.0f} of {w:.0f}, "
+                       f"y {e.y0:.0f}..{e.y1:.0f} of {h:.0f} px")
+    for i, (a, ea) in enumerate(texts):
+        for b, eb in texts[i + 1:]:
+            dx = min(ea.x1, eb.x1) - max(ea.x0, eb.x0)
+            dy = min(ea.y1, eb.y1) - max(ea.y0, eb.y0)
+            if dx > tol and dy > tol:
+                out.append(f"{name(a)} overlaps {name(b)} by {dx:.0f} x {dy:.0f} px")
+    return out
 
 
 def image_stats(path) -> tuple[int, int]:

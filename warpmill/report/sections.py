@@ -30,6 +30,7 @@ FIGURES = {
     "fig3": "fig3_power_vs_speed.png",
     "fig6": "fig6_toe_shoulder.png",
     "fig7": "fig7_impact_spectra.png",
+    "fig7_dissipated": "fig7_dissipated_spectra.png",
     "dims": "power_dimensions_torque_arm.png",
 }
 """File names of the figures (fig2 once per lifter)."""
@@ -227,29 +228,31 @@ class Sections:
         return out
 
     # ------------------------------------------------------------------ figure 7
-    def _spectra_point(self, runs, edges):
-        """Impact spectra of a grid point's seeds: the mean over seeds of the steady-window spectrum and
-        the standard error over the steady revolutions of all seeds (per-revolution spectra)."""
+    def _spectra_point(self, runs, edges, quantity="impact"):
+        """Spectra of a grid point's seeds, collisions classed by ``quantity`` ("impact": the impact
+        energy at first touch; "dissipated": the energy each collision dissipated, prorated to the
+        window): the mean over seeds of the steady-window spectrum and the standard error over the
+        steady revolutions of all seeds (per-revolution spectra)."""
         from ..analysis.spectra import spectra_by_group
 
         full, blocks = [], []
         for r in runs:
             ev = self._events(r)
             t_a, t_b, period = steady_window(r.scene)
-            full.append(spectra_by_group(ev, (t_a, t_b), quantities=("impact",), edges=edges))
+            full.append(spectra_by_group(ev, (t_a, t_b), quantities=(quantity,), edges=edges))
             k = 0
             while t_a + (k + 1) * period <= t_b + 1e-9:
-                blocks.append(spectra_by_group(ev, (t_a + k * period, t_a + (k + 1) * period), quantities=("impact",),
+                blocks.append(spectra_by_group(ev, (t_a + k * period, t_a + (k + 1) * period), quantities=(quantity,),
                                                edges=edges))
                 k += 1
         out = {}
         for g in ("ball-ball", "ball-liner"):
-            reg = full[0][g]["impact"]["regular"]
-            x = full[0][g]["impact"]["centre"][reg]
+            reg = full[0][g][quantity]["regular"]
+            x = full[0][g][quantity]["centre"][reg]
             d = {"x": x}
             for key in ("f", "d", "D"):
-                d[key] = np.mean([s[g]["impact"][key][reg] for s in full], axis=0)
-                b = np.array([s[g]["impact"][key][reg] for s in blocks])
+                d[key] = np.mean([s[g][quantity][key][reg] for s in full], axis=0)
+                b = np.array([s[g][quantity][key][reg] for s in blocks])
                 d[key + "_err"] = b.std(axis=0, ddof=1) / math.sqrt(len(b)) if len(b) >= 2 else np.full(len(x), np.nan)
             out[g] = d
         return out
@@ -273,7 +276,7 @@ class Sections:
     def fig7(self):
         from ..analysis.spectra import classes_from_data, highest_impact_ratio
 
-        h = "Figure 7 — impact energy spectra of 20 and 30 mm balls"
+        h = "Figure 7 — impact and dissipated energy spectra of 20 and 30 mm balls"
         out = [f"## {h}", ""]
         with_ev = {}
         for k, runs in self.sw.points(dimension=self.dim).items():
@@ -291,15 +294,16 @@ class Sections:
                                        f"{', '.join(have) if have else 'none'}.")]
         lf, v = common[0]
         pts = {s: with_ev[(self.dim, lf, s, v)] for s in FIG7_SIZES}
-        e_all = []
+        e_all = {"impact": [], "dissipated": []}
         for runs in pts.values():
             for r in runs:
                 ev = self._events(r)
                 t_a, t_b, _ = steady_window(r.scene)
-                sel = (ev["t0"] >= t_a) & (ev["t0"] < t_b)
-                e_all.append(np.asarray(ev["e_imp"])[sel])
-        edges = {"impact": classes_from_data(*e_all, per_decade=5, max_decades=8)}
-        spectra = {s: self._spectra_point(runs, edges) for s, runs in pts.items()}
+                sel = (ev["t0"] < t_b) & (ev["t1"] >= t_a)  # touching the window (dissipation is prorated)
+                e_all["impact"].append(np.asarray(ev["e_imp"])[sel & (ev["t0"] >= t_a)])
+                e_all["dissipated"].append((np.asarray(ev["dn"]) + np.asarray(ev["dt"]))[sel])
+        edges = {q: classes_from_data(*e, per_decade=5, max_decades=8) for q, e in e_all.items()}
+        spectra = {q: {s: self._spectra_point(runs, edges, q) for s, runs in pts.items()} for q in edges}
         ratio_rows, main_ratio = [], None
         for lf2, v2 in sorted(common, key=lambda p: (p[0], p[1])):
             hh = {s: self._highest(with_ev[(self.dim, lf2, s, v2)]) for s in FIG7_SIZES}
@@ -312,22 +316,36 @@ class Sections:
         rtext = (f"highest impact energy, 20 mm / 30 mm balls ({lifter_name(lf)}, {v:g} % critical): "
                  f"{q} quantile {main_ratio['all']['quantile']:.3f}, maximum {main_ratio['all']['max']:.3f}; "
                  f"(20/30)³ = {cube:.3f}")
-        F.fig_spectra(self.path(FIGURES["fig7"]), spectra,
-                      self.scene_title(what=f"impact energy spectra, {lifter_name(lf)}, {v:g} % critical"),
+        where = f"{lifter_name(lf)}, {v:g} % critical"
+        F.fig_spectra(self.path(FIGURES["fig7"]), spectra["impact"],
+                      self.scene_title(what=f"(a) impact energy spectra (energy at first touch), {where}"),
                       "Impact energy ½ m* v_n² at first touch, classed in 5 classes per decade; rates over the steady "
                       "window. Bands: standard error over the steady revolutions.", rtext)
-        t_a, t_b, _ = steady_window(pts[30.0][0].scene)
-        cap = (f"{lifter_name(lf)}, {v:g} % of critical, {self.dim} runs. Collisions with their impact energy "
-               f"I = ½ m* v_n² at first touch, in log classes (5 per decade) common to both sizes; columns: frequency "
-               f"f_i (Hz), energy density d_i = f_i I_i (W) and cumulative D_j = Σ_{{i≤j}} d_i (W); rows: "
-               f"ball–ball and ball–liner (lifters and shell) contacts. Rates over the steady window "
-               f"({self.steady_text()}); bands: standard error over the steady revolutions (and seeds). "
-               f"In a 2d slice the rates are those of the slice (one ball diameter thick).")
+        F.fig_spectra(self.path(FIGURES["fig7_dissipated"]), spectra["dissipated"],
+                      self.scene_title(what=f"(b) dissipated energy spectra (energy a collision dissipates), {where}"),
+                      "Energy dissipated in each collision (normal and tangential dashpots and sliding, from first touch "
+                      "to separation), prorated to the steady window, classed in 5 classes per decade; the cumulative "
+                      "density D ends at the dissipation-route power of the contacts. Bands: standard error over the "
+                      "steady revolutions.", "", quantity="dissipated")
+        common_cap = (f"{lifter_name(lf)}, {v:g} % of critical, {self.dim} runs; log classes (5 per decade) common to "
+                      f"both sizes; columns: frequency f_i (Hz), energy density d_i = f_i I_i (W) and cumulative "
+                      f"D_j = Σ_{{i≤j}} d_i (W); rows: ball–ball and ball–liner (lifters and shell) contacts. Rates "
+                      f"over the steady window ({self.steady_text()}); bands: standard error over the steady "
+                      f"revolutions (and seeds). In a 2d slice the rates are those of the slice (one ball diameter "
+                      f"thick).")
+        cap_a = ("(a) **Impact energy spectra**: each collision classed by its impact energy I = ½ m* v_n² at first "
+                 "touch (the kinetic energy of the normal approach). " + common_cap)
+        cap_b = ("(b) **Dissipated energy spectra**, the spectra the study speaks of: each collision classed by the "
+                 "energy it dissipated from first touch to separation (normal and tangential dashpots and sliding), "
+                 "a long-lasting contact prorated to its share of the window, so D_j ends at the dissipation-route "
+                 "power of the contacts. " + common_cap)
         notes = []
         for s in FIG7_SIZES:
             if not any(k[2] == s for k in with_ev):
                 notes.append(f"{size_name(s)}: no runs with events")
-        out.append(self.add_figure("fig7", FIGURES["fig7"], h, cap, notes))
+        out.append(self.add_figure("fig7", FIGURES["fig7"], h + " (a) impact energy", cap_a, notes))
+        out += ["", self.add_figure("fig7_dissipated", FIGURES["fig7_dissipated"], h + " (b) dissipated energy",
+                                    cap_b)]
         out += ["", f"**Ratio of the highest impact energies of 20 and 30 mm balls** ({lifter_name(lf)}, {v:g} % "
                     f"critical, all contacts): {main_ratio['all']['quantile']:.3f} ({q} quantile), "
                     f"{main_ratio['all']['max']:.3f} (maximum), beside (20/30)³ = {cube:.3f} (equal impact speeds: "
