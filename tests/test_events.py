@@ -4,7 +4,7 @@ that add up to the run's dissipation (the balance behind the spectra)."""
 import numpy as np
 import pytest
 
-from helpers import scene
+from helpers import analytic_contact_time, scene
 from warpmill.engine import Simulation
 from warpmill.io import RunWriter, read_run
 from warpmill.kernels.events import KIND_BALL_BALL, KIND_BALL_SHELL
@@ -48,7 +48,9 @@ def test_head_on_event_energy():
     e_imp = 0.5 * m_eff * 2.0**2
     assert ev["e_imp"][0] == pytest.approx(e_imp, rel=1e-3)
     assert ev["dn"][0] == pytest.approx(e_imp * (1 - e * e), rel=1e-2)
-    assert ev["t1"][0] - ev["t0"][0] > 0
+    assert ev["dt"][0] == 0.0  # frictionless
+    # from first touch to separation: the contact time of the law
+    assert ev["t1"][0] - ev["t0"][0] == pytest.approx(analytic_contact_time(4e5, m_eff, e), abs=2 * sim.dt)
 
 
 def test_run_records_events_in_file(tmp_path):
