@@ -1,6 +1,6 @@
 """The fused time step: contacts of one ball, then its integration.
 
-One launch per step, ``step(model, state_in, nlist, walls, acc, state_out)``
+One launch per step, ``step(clock, model, state_in, nlist, walls, acc, state_out)``
 (the structs of ``types.py``), advances a range of balls ``[offset, offset + dim)`` of all
 worlds: ball-ball contacts through the Verlet list, ball-liner contacts in the
 rotating liner frame, gravity, integration (state_in -> state_out), the
@@ -31,7 +31,7 @@ def make_step_kernel(feat: Features):
     def step(
         offset: int,
         flag_slot: int,
-        step_index: int,
+        clock: wp.array(dtype=int),
         half_skin: float_t,
         model: T.Model,
         state_in: T.State,
@@ -41,6 +41,7 @@ def make_step_kernel(feat: Features):
         state_out: T.State,
     ):
         i = wp.tid() + offset
+        step_index = clock[0]
         dt = model.dt
         w = model.ball_world[i]
         xi = state_in.x[i]
@@ -84,3 +85,9 @@ def make_step_kernel(feat: Features):
             acc_out.move_flag[flag_slot] = 1
 
     return step
+
+
+@wp.kernel(module="unique")
+def tick(clock: wp.array(dtype=int)):
+    """Advance the step clock by one (after each step, on the device or in a graph)."""
+    clock[0] = clock[0] + 1

@@ -245,8 +245,8 @@ def test_lazy_rebuild_check_misses_no_contact(dim):
     run here on the CPU: at every look the Verlet list still holds every touching pair,
     and the physics matches the every-step check."""
     s = scene(dim, **{"mill.speed_percent_critical": 90.0})
-    lazy = Simulation(s, threads=1, lazy_flags=True)
-    eager = Simulation(s, threads=1)
+    lazy = Simulation(s, threads=1, lazy_flags=True, graphs=False)
+    eager = Simulation(s, threads=1, lazy_flags=False)
     assert lazy.check_every > 1 and eager.check_every == 1
     assert lazy.trigger < eager.trigger
     for sim in (lazy, eager):

@@ -24,7 +24,8 @@ def test_plain_frictionless_drum_builds_and_launches_only_what_it_uses():
     sim.set_omega(s.omega())
     sim.step(300)
     kernels = sim.kernel_report()["kernels"]
-    assert set(kernels) == {"grid_points", "hash_grid_build", "build_list_grid", "step"}
+    clock = {"tick"} if sim.graphs else set()  # a graph advances the step clock on the device
+    assert set(kernels) == {"grid_points", "hash_grid_build", "build_list_grid", "step"} | clock
     assert kernels["step"]["launches"] == 300
     assert kernels["build_list_grid"]["launches"] == sim.n_rebuilds
 

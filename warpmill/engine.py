@@ -21,7 +21,7 @@ import warp as wp
 from warpmill.kernels.events import Event
 from warpmill.kernels.features import Features
 from warpmill.kernels.neighbors import make_neighbor_kernels
-from warpmill.kernels.step import make_step_kernel
+from warpmill.kernels.step import make_step_kernel, tick
 from warpmill.kernels.types import make_types
 
 from . import state as st
@@ -41,6 +41,13 @@ kernel is therefore made from one thread, both halves in turn; later calls run i
 DRAIN_EVERY = 8
 """Steps between two drains of the ended-event buffer (at least the flag-check interval):
 the buffer is sized for what the slots can end in that many steps."""
+
+GRAPH_MAX_BALLS = 1000
+"""CPU runs of fewer balls look at the flags every K steps (lazy flags) and, on one thread,
+replay those K steps as a CPU graph (launch overhead ~10 us a step from Python, ~0.3 us
+replayed); larger ones check every step from Python, where the lazy scheme's lowered
+rebuild trigger would cost more rebuilds than the launches cost (benchmarks/bench_engine.py).
+Two threads follow the same schedule as one, so their results agree bit for bit."""
 
 TWO_THREAD_MIN_BALLS = 6000
 """Below this many balls a second CPU thread costs more than it saves: a hand-off
@@ -63,7 +70,11 @@ class Simulation:
     GPUs, off for the CPU where the flags are host memory), ``liner_slots`` (initial
     number of liner contacts a ball keeps with their histories, >= 1; a ball rarely
     touches more than the shell, a lifter face and its corner at once, so 4 is seldom
-    exceeded, and a full row grows x2 after the step that overflowed it).
+    exceeded, and a full row grows x2 after the step that overflowed it), ``graphs``
+    (replay the K steps between two flag checks as one recorded graph — a CUDA graph
+    on a GPU, Warp's CPU graph on the CPU — instead of 2 K launches from Python;
+    needs lazy flags and one thread; default: on for GPUs and for one-thread CPU runs
+    below ``GRAPH_MAX_BALLS`` balls, where the launch overhead is the cost).
     """
 
     def __init__(
@@ -80,6 +91,7 @@ class Simulation:
         overlaps: str = "resolve",
         lazy_flags: bool | None = None,
         liner_slots: int = 4,
+        graphs: bool | None = None,
     ):
         wp.init()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -101,7 +113,6 @@ class Simulation:
         self._pool = ThreadPoolExecutor(1) if self.threads == 2 else None
         self.dt = m.dt
         self.step_index = 0
-        self.time = 0.0
 
         dev = self.device
         ft, v3 = self.float_t, self.vec3
@@ -147,11 +158,27 @@ class Simulation:
         self.k_step = make_step_kernel(self.features)
         self.ball_world_np = m.ball_world
         self.mass_world = np.bincount(m.ball_world, weights=m.mass, minlength=m.n_worlds)
-        self._launches = {}
+        self._forget_launches()
         self._move_np = self.acc.move_flag.numpy() if self.device.is_cpu else None
         self._overflow_np = self.acc.overflow.numpy() if self.device.is_cpu else None
         self._since_check = 0
-        self.lazy_flags = (not self.device.is_cpu) if lazy_flags is None else bool(lazy_flags)
+        cpu = self.device.is_cpu
+        if lazy_flags is None:
+            # the schedule of flag checks depends on the scene only, not on the threads:
+            # one and two threads give the same result
+            lazy_flags = (not cpu) or n < GRAPH_MAX_BALLS
+        self.lazy_flags = bool(lazy_flags)
+        if graphs is None:
+            graphs = self.lazy_flags
+        if graphs and not self.lazy_flags:
+            raise ValueError("graphs=True needs lazy_flags (the flags are looked at once per graph)")
+        self.graphs = bool(graphs) and self.threads == 1
+        """Steps between flag checks run as one recorded graph (one thread only)."""
+        self._graphs = {}
+        self.graph_replays = 0
+        self.clock = wp.zeros(1, dtype=wp.int32, device=dev)
+        """Step index on the device: the step kernel reads it, ``tick`` advances it."""
+        self._clock_np = self.clock.numpy() if cpu else None
         self._set_check_interval()
         self.build_neighbors()
         if positions is not None and overlaps != "allow":
@@ -240,10 +267,16 @@ class Simulation:
         if self.features.events:
             self.take_events()
         self.set_omega(omega)
-        self.step_index, self.time = 0, 0.0
+        self.step_index = 0
+        self.clock.zero_()
         self.theta0_np = theta0
         self.dmodel.world_theta0.assign(theta0)
         return steps
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s]: steps done times dt."""
+        return self.step_index * self.dt
 
     def kernel_report(self) -> dict:
         """The kernels this simulation built, with the features they were built for,
@@ -272,7 +305,7 @@ class Simulation:
         if self.acc.ev_buf.shape[1] < per_thread:
             self.drain_events()
             self.acc.ev_buf = wp.zeros((2, per_thread), dtype=Event, device=self.device)
-            self._launches = {}
+            self._forget_launches()
 
     def drain_events(self):
         """Move the events ended since the last drain to ``self.events``."""
@@ -381,13 +414,18 @@ class Simulation:
             st.grow_neighbor_list(lst, cap, self.vec3, self.features.events)
         self.nbr_cap = cap
         self._size_event_buffer()
-        self._launches = {}
+        self._forget_launches()
 
     def _grow_slots(self):
         self.n_slots *= 2
         st.grow_wall_contacts(self.walls, self.n_slots, self.vec3, self.features.events)
         self._size_event_buffer()
+        self._forget_launches()
+
+    def _forget_launches(self):
+        """Recorded launches and graphs hold the arrays of their time: drop them after a change."""
         self._launches = {}
+        self._graphs = {}
 
     def _step_launch(self, lst: int, off: int, cnt: int, slot: int):
         """A recorded launch of the step kernel from the current State to the other, with
@@ -395,14 +433,32 @@ class Simulation:
         key = (id(self.state), lst, off, cnt, slot)
         cmd = self._launches.get(key)
         if cmd is None:
-            s_in, s_out = (self.state, self.state_next)
-            cmd = wp.launch(self.k_step, dim=cnt, device=self.device, record_cmd=True, inputs=[
-                off, slot, self.step_index, self.float_t(self.trigger), self.dmodel, s_in, self.lists[lst],
-                self.walls, self.acc, s_out])
+            cmd = wp.launch(self.k_step, dim=cnt, device=self.device, record_cmd=True, inputs=self._step_inputs(
+                lst, off, slot, self.state, self.state_next))
             self._launches[key] = cmd
-        cmd.set_param_by_name("step_index", self.step_index)
         cmd.launch()
         self.launch_counts["step"] += 1
+
+    def _step_inputs(self, lst, off, slot, s_in, s_out):
+        return [off, slot, self.clock, self.float_t(self.trigger), self.dmodel, s_in, self.lists[lst], self.walls,
+                self.acc, s_out]
+
+    def _graph(self):
+        """The graph of ``check_every`` steps from the current State with the current list
+        (captured once; ``check_every`` is even, so it ends on the State it started from)."""
+        key = (id(self.state), self.nlist)
+        g = self._graphs.get(key)
+        if g is None:
+            n = self.model.n_balls
+            a, b = self.state, self.state_next
+            with wp.ScopedCapture(device=self.device) as cap:
+                for _ in range(self.check_every):
+                    wp.launch(self.k_step, dim=n, device=self.device,
+                              inputs=self._step_inputs(self.nlist, 0, 0, a, b))
+                    wp.launch(tick, dim=1, device=self.device, inputs=[self.clock])
+                    a, b = b, a
+            g = self._graphs[key] = cap.graph
+        return g
 
     def _set_check_interval(self):
         """How often the host looks at the rebuild and overflow flags.
@@ -420,6 +476,8 @@ class Simulation:
             w_max = max(float(np.max(np.abs(self.omega_np))), max(abs(s.omega()) for s in self.scenes))
             v_b = 1.5 * (w_max * r_out + math.sqrt(4 * g * r_out) + 1e-3)
             k = int(max(1, min(64, 0.25 * m.skin / (v_b * self.dt))))
+            if self.graphs:
+                k = max(2, k - k % 2)  # a graph of an even number of steps ends on its first State
             self.trigger = 0.5 * m.skin - k * v_b * self.dt
         else:
             self.trigger = 0.5 * m.skin
@@ -427,34 +485,55 @@ class Simulation:
         if self.features.events:
             self.drain_every = max(DRAIN_EVERY, k)
             self._size_event_buffer()
-        self._launches = {}
+        self._forget_launches()
 
     def step(self, n_steps: int = 1):
         """Advance n_steps time steps."""
         cpu = self.device.is_cpu
-        for _ in range(n_steps):
-            lst = self.nlist
-            self._split(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step)
-            self.state, self.state_next = self.state_next, self.state
-            self.step_index += 1
-            self.time += self.dt
-            self._since_check += 1
-            if self._since_check < self.check_every:
-                continue
-            self._since_check = 0
-            flags = self._move_np if cpu else self.acc.move_flag.numpy()
-            if flags.any():
+        done = 0
+        while done < n_steps:
+            if self.graphs and self._since_check == 0 and n_steps - done >= self.check_every:
                 if cpu:
-                    self._move_np[:] = 0
-                else:
-                    self.acc.move_flag.zero_()
-                self.build_neighbors()
-            if self.features.liner_slots and (self._overflow_np if cpu else self.acc.overflow.numpy()).any():
-                self.acc.overflow.zero_()
-                self.n_slot_overflows += 1
-                self._grow_slots()
-            if self.features.events and self.step_index % self.drain_every < self.check_every:
-                self.drain_events()
+                    self._clock_np[0] = self.step_index
+                wp.capture_launch(self._graph())
+                self.launch_counts["step"] += self.check_every
+                self.launch_counts["tick"] += self.check_every
+                self.graph_replays += 1
+                k = self.check_every
+            else:
+                lst = self.nlist
+                if cpu:
+                    self._clock_np[0] = self.step_index
+                self._split(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step)
+                if not cpu:
+                    wp.launch(tick, dim=1, device=self.device, inputs=[self.clock])
+                    self.launch_counts["tick"] += 1
+                self.state, self.state_next = self.state_next, self.state
+                k = 1
+            done += k
+            self.step_index += k
+            self._since_check += k
+            if self._since_check >= self.check_every:
+                self._since_check = 0
+                self._check_flags()
+
+    def _check_flags(self):
+        """Rebuild the list when a ball moved past the trigger, grow full liner slots,
+        drain the events: at the end of every ``check_every`` steps."""
+        cpu = self.device.is_cpu
+        flags = self._move_np if cpu else self.acc.move_flag.numpy()
+        if flags.any():
+            if cpu:
+                self._move_np[:] = 0
+            else:
+                self.acc.move_flag.zero_()
+            self.build_neighbors()
+        if self.features.liner_slots and (self._overflow_np if cpu else self.acc.overflow.numpy()).any():
+            self.acc.overflow.zero_()
+            self.n_slot_overflows += 1
+            self._grow_slots()
+        if self.features.events and self.step_index % self.drain_every < self.check_every:
+            self.drain_events()
 
     # ------------------------------------------------------------------ control
     def set_omega(self, omega: np.ndarray | float):
@@ -467,6 +546,12 @@ class Simulation:
         self.dmodel.world_omega.assign(self.omega_np)
         if self.lazy_flags:
             self._set_check_interval()
+        self.dmodel.world_theta0.assign(self.theta0_np)
+
+    def set_liner_angle(self, theta: np.ndarray | float):
+        """Put the liner at angle ``theta`` [rad] per world now (e.g. to resume a saved charge)."""
+        theta = np.broadcast_to(np.asarray(theta, dtype=np.float64), self.omega_np.shape)
+        self.theta0_np = theta - self.omega_np * self.dt * self.step_index
         self.dmodel.world_theta0.assign(self.theta0_np)
 
     def liner_angle(self) -> np.ndarray:

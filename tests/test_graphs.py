@@ -1,0 +1,83 @@
+"""Steps replayed as a recorded graph against the same steps launched one by one.
+
+A graph holds the ``check_every`` steps between two flag checks (CUDA graph on a
+GPU, Warp's CPU graph on the CPU).  The slow, obvious oracle is the same schedule
+launched step by step from Python (lazy flags, graphs off): both must give
+bit-identical states, accumulators and events, including across list rebuilds,
+liner-slot growth, step counts that are not a multiple of the graph, and a change
+of speed.
+"""
+
+import numpy as np
+import pytest
+
+import warpmill.engine
+from helpers import scene
+from warpmill.engine import Simulation
+
+DIMS = ["2d", "slab", "3d"]
+
+
+def _pair(dim, **fields):
+    s = scene(dim, **{"run.events": True, **fields})
+    a = Simulation(s, threads=1, graphs=True)
+    b = Simulation(s, threads=1, graphs=False, lazy_flags=True)
+    assert a.graphs and not b.graphs and a.check_every == b.check_every >= 2
+    return s, a, b
+
+
+def _same(a, b):
+    for u, v in zip(a.state_numpy(), b.state_numpy()):
+        np.testing.assert_array_equal(u, v)
+    for u, v in zip(a.take_accumulators(), b.take_accumulators()):
+        np.testing.assert_array_equal(u, v)
+    ea, eb = a.take_events(close_open=True), b.take_events(close_open=True)
+    assert len(ea) == len(eb)
+    ea, eb = np.sort(ea, order=["kind", "i", "j", "t0"]), np.sort(eb, order=["kind", "i", "j", "t0"])
+    for f in ea.dtype.names:
+        np.testing.assert_array_equal(ea[f], eb[f], err_msg=f)
+    assert a.time == b.time and a.step_index == b.step_index
+
+
+@pytest.mark.parametrize("dim", DIMS)
+def test_graph_replay_equals_step_by_step(dim):
+    s, a, b = _pair(dim)
+    for sim in (a, b):
+        sim.step(1001)  # settling, not a multiple of the graph
+        sim.set_omega(s.omega())
+        sim.step(2 * sim.check_every + 3)
+        sim.step(1500)
+    assert a.graph_replays > 100 and b.graph_replays == 0
+    assert a.n_rebuilds == b.n_rebuilds > 1
+    _same(a, b)
+
+
+def test_graph_survives_slot_growth():
+    s = scene("2d")
+    a = Simulation(s, threads=1, graphs=True, liner_slots=1)
+    b = Simulation(s, threads=1, graphs=False, lazy_flags=True, liner_slots=1)
+    for sim in (a, b):
+        sim.set_omega(s.omega())
+        sim.step(6000)
+    assert a.n_slot_overflows > 0 and a.n_slots == b.n_slots > 1
+    _same(a, b)
+
+
+def test_graphs_default_by_size(monkeypatch):
+    """Lazy flags by default below GRAPH_MAX_BALLS balls on the CPU, and graphs with them on
+    one thread; not at or above it; never graphs on two threads (same schedule)."""
+    s = scene("2d")
+    n = Simulation(s, threads=1).model.n_balls
+    monkeypatch.setattr(warpmill.engine, "GRAPH_MAX_BALLS", n + 1)
+    below = Simulation(s, threads=1)
+    assert below.graphs and below.lazy_flags and below.check_every > 1
+    monkeypatch.setattr(warpmill.engine, "GRAPH_MAX_BALLS", n)
+    at = Simulation(s, threads=1)
+    assert not at.graphs and not at.lazy_flags and at.check_every == 1
+    two = Simulation(s, threads=2)
+    assert not two.graphs and not two.lazy_flags
+    monkeypatch.setattr(warpmill.engine, "GRAPH_MAX_BALLS", n + 1)
+    two = Simulation(s, threads=2)
+    assert not two.graphs and two.lazy_flags and two.check_every == below.check_every
+    with pytest.raises(ValueError, match="lazy_flags"):
+        Simulation(s, threads=1, graphs=True, lazy_flags=False)
