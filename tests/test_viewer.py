@@ -191,14 +191,41 @@ def canvas_free(page, xy):
     return ok
 
 
-def project(points, cam_z, fov_deg, width, height):
+def project(points, cam_z, fov_deg, width, height, x0=0.0, y0=0.0):
     """Pixel coordinates of world points for the viewer's camera at (0, 0, cam_z) looking along -z
-    (three.js perspective: vertical field of view, y up)."""
+    (three.js perspective: vertical field of view, y up), on a canvas of width x height pixels whose
+    top-left corner is at (x0, y0) on the page."""
     p = np.asarray(points, float)
     depth = cam_z - p[:, 2]
     f = 1.0 / math.tan(math.radians(fov_deg) / 2)
     ndc = np.stack([p[:, 0] * f / (depth * width / height), p[:, 1] * f / depth], 1)
-    return np.stack([(ndc[:, 0] + 1) / 2 * width, (1 - ndc[:, 1]) / 2 * height], 1)
+    return np.stack([x0 + (ndc[:, 0] + 1) / 2 * width, y0 + (1 - ndc[:, 1]) / 2 * height], 1)
+
+
+def canvas_box(page):
+    """The 3D canvas on the page (the largest canvas: the power plot in the panel is one too)."""
+    boxes = [page.locator("canvas").nth(k).bounding_box() for k in range(page.locator("canvas").count())]
+    return max((b for b in boxes if b), key=lambda b: b["width"] * b["height"])
+
+
+def page_camera(v, page):
+    """The camera of the page's client once the server has framed it for the page's canvas:
+    (position, fov [deg], canvas box)."""
+    from warpmill.viewer.live import frame_camera
+
+    def framed():
+        box = canvas_box(page)  # the canvas of the page's current size (the docked panel beside it)
+        if abs(box["height"] - page.viewport_size["height"]) > 2:
+            return None
+        client = max(v.server.get_clients().values(), key=lambda c: c.client_id)  # the newest page
+        cam = client.camera
+        if cam.update_timestamp == 0.0 or abs(cam.aspect - box["width"] / box["height"]) > 0.01:
+            return None
+        want = frame_camera(*v.backend._frame, cam.aspect, cam.fov)[0]
+        return (cam, box) if np.allclose(cam.position, want, atol=1e-4) else None
+
+    cam, box = poll(framed, timeout=30, what="the page's camera framed for its canvas")
+    return np.asarray(cam.position, float), math.degrees(cam.fov), box
 
 
 @pytest.fixture(scope="module")
@@ -224,8 +251,9 @@ def test_page_shows_balls_and_lifters(page, served, tmp_path):
         if os.environ.get("WARPMILL_SHOTS"):  # keep the picture to look at
             shutil.copy(shot, os.path.join(os.environ["WARPMILL_SHOTS"], "viewer.png"))
         img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
-        cam = v.server.initial_camera
-        xy = project(f.positions, cam.position[2], math.degrees(cam.fov), img.shape[1], img.shape[0])
+        pos, fov, box = page_camera(v, page)
+        view = (pos[2], fov, box["width"], box["height"], box["x"], box["y"])
+        xy = project(f.positions, *view)
         free = canvas_free(page, xy)
         assert free.sum() >= 10
         px = np.floor(xy[free]).astype(int)
@@ -235,7 +263,7 @@ def test_page_shows_balls_and_lifters(page, served, tmp_path):
         assert hit >= 0.8, hit
         z_front = 0.5 * f.info.thickness  # the lifters' front caps face the camera
         lifters = np.array([np.append(p.mean(axis=0), z_front) for p in f.liner_polygons])
-        q = np.floor(project(lifters, cam.position[2], math.degrees(cam.fov), img.shape[1], img.shape[0])).astype(int)
+        q = np.floor(project(lifters, *view)).astype(int)
         q = q[canvas_free(page, q)]
         assert len(q) >= 3
         grey = img[q[:, 1], q[:, 0]]
@@ -244,6 +272,69 @@ def test_page_shows_balls_and_lifters(page, served, tmp_path):
     finally:
         page.get_by_role("button", name="Resume").click()
         poll(lambda: not src.paused, what="resume from the page")
+
+
+def test_frame_camera_fits_the_ring_to_the_smaller_side():
+    from warpmill.viewer.live import FRAME_MARGIN, frame_camera
+
+    r, fov = 0.21, math.radians(75)
+    for w, h in ((1076, 900), (476, 560), (1596, 1080), (300, 900)):
+        pos, look = frame_camera(r, 0.015, 0.0, w / h, fov)
+        assert pos[:2] == (0.0, 0.0) and look == (0.0, 0.0, 0.0)
+        xy = project([[r, 0, 0.015], [-r, 0, 0.015], [0, r, 0.015], [0, -r, 0.015]], pos[2], 75, w, h)
+        width, height = np.ptp(xy[:, 0]), np.ptp(xy[:, 1])
+        assert width == pytest.approx(height) and width == pytest.approx(min(w, h) / FRAME_MARGIN, rel=1e-6)
+
+
+@needs_browser
+def test_the_whole_mill_shows_beside_the_panel(browser, served, tmp_path):
+    """At common window sizes (one page, resized: the camera is framed again) the shell, a ring at the
+    front face seen along the axis, lies wholly on the canvas, left of the control panel, and fills most
+    of the canvas's height: sampled round the projected ring the screenshot is the lit shell, just
+    outside it the dark background."""
+    from PIL import Image
+
+    src, v = served
+    src.pause()  # a still charge: the two cores go to the software-rendered canvas
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    try:
+        page.goto(v.url)
+        poll(lambda: readout(page, "simulated time") != "", timeout=60, what="the page's first readouts")
+        for width, height in ((1400, 900), (1280, 720), (1920, 1080)):
+            page.set_viewport_size({"width": width, "height": height})
+            pos, fov, box = page_camera(v, page)
+            time.sleep(1.5)  # the canvas draws the framed view
+            shot = tmp_path / f"viewer_{width}x{height}.png"
+            page.screenshot(path=str(shot))
+            if os.environ.get("WARPMILL_SHOTS"):
+                shutil.copy(shot, os.path.join(os.environ["WARPMILL_SHOTS"], shot.name))
+            img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+            info = src.info
+            wall = 0.05 * info.mill_radius
+            a = np.linspace(0, 2 * math.pi, 720, endpoint=False)
+            view = (pos[2], fov, box["width"], box["height"], box["x"], box["y"])
+
+            def ring(r):
+                return project(np.column_stack([r * np.cos(a), r * np.sin(a), np.full(len(a), 0.5 * info.thickness)]),
+                               *view)
+
+            outer = ring(info.outer_radius + wall)
+            panel_x = page.get_by_text("colour by", exact=True).bounding_box()["x"] - 20
+            size = f"{width}x{height}"
+            assert outer[:, 0].min() >= box["x"] + 2, size
+            assert outer[:, 0].max() <= min(panel_x, box["x"] + box["width"]) - 2, size  # left of the panel
+            assert outer[:, 1].min() >= box["y"] + 2 and outer[:, 1].max() <= box["y"] + box["height"] - 2, size
+            assert np.ptp(outer[:, 1]) >= 0.75 * min(box["height"], box["width"]), size  # framed, not lost
+            on = np.floor(ring(info.mill_radius + 0.6 * wall)).astype(int)  # the front face of the shell ring
+            off = np.floor(ring(info.outer_radius + 1.8 * wall)).astype(int)  # the background just outside
+            free = canvas_free(page, on) & canvas_free(page, off)
+            assert free.mean() > 0.6, size
+            shell, back = img[on[free, 1], on[free, 0]], img[off[free, 1], off[free, 0]]
+            assert ((shell.max(axis=1) > 40) & (np.ptp(shell, axis=1) < 40)).mean() >= 0.95, size  # lit grey
+            assert (back.max(axis=1) < 35).mean() >= 0.95, size
+    finally:
+        page.close()
+        src.resume()
 
 
 @needs_browser

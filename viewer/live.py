@@ -4,7 +4,10 @@ Scene (metres, mill axis z, y up, the camera at the feed end +z looking along -z
 renderer): one point cloud per ball size, coloured by speed or size (viewer/style.py); the shell
 ring and the lifters as meshes extruded over the charge's axial extent, turned to the liner angle
 (a node rotation: only a quaternion goes over the wire per frame); a dark back wall; the toe and
-shoulder lines from the axis and the repose chord, with labels, in front of the charge.
+shoulder lines from the axis and the repose chord, with labels, in front of the charge.  The
+control panel is docked on the right, beside the canvas, and each browser's camera is framed
+for the shape of its canvas (``frame_camera``: the whole shell fits the smaller side), again
+after the window is resized.
 
 GUI: mill speed (% critical, slider), lifter profile and ball size (restart the run), pause /
 resume, reset, ball colouring; readouts (simulated time, revolutions, steps per second, real-time
@@ -88,6 +91,25 @@ def _quat_z(angle: float) -> tuple[float, float, float, float]:
     return (math.cos(0.5 * angle), 0.0, 0.0, math.sin(0.5 * angle))
 
 
+FRAME_MARGIN = 1.08
+"""The framed circle is this much larger than the mill's outer radius: a thin dark border."""
+DEFAULT_ASPECT = (1400 - 320) / 900
+"""Canvas aspect (width / height) assumed before a browser reports its own: a 1400 x 900 window
+less the docked control panel (20 em)."""
+
+
+def frame_camera(outer_radius: float, z_front: float, z_mid: float, aspect: float, fov: float):
+    """(position, look_at) of a camera on the mill axis, looking along -z, at the distance where
+    the front ring of radius ``outer_radius`` x FRAME_MARGIN fills the canvas's smaller extent:
+    the height of a wide canvas, the width of a narrow one.  ``fov``: vertical field of view
+    [rad] (three.js); ``aspect``: canvas width / height.  The control panel is docked beside the
+    canvas (``ViserBackend.open``), so a centred mill lies beside it at any window size."""
+    half_v = 0.5 * fov
+    half_h = math.atan(max(aspect, 1e-3) * math.tan(half_v))
+    dist = FRAME_MARGIN * outer_radius / math.tan(min(half_v, half_h))
+    return (0.0, 0.0, z_front + dist), (0.0, 0.0, z_mid)
+
+
 class ViserBackend(Backend):
     """Shows the stream in browsers through a viser server bound to ``host``:``port`` (0 = any
     free port; a taken port moves to the next free one: ``port`` / ``url`` hold the real one)."""
@@ -118,6 +140,10 @@ class ViserBackend(Backend):
         self.server.scene.set_up_direction("+y")
         self.server.gui.configure_theme(dark_mode=True, show_logo=False, show_share_button=False,
                                         control_width="medium")
+        # docked, the panel takes its strip off the canvas instead of floating over the mill
+        self.server.gui.main_panel.dock_right()
+        self._aspects: dict = {}
+        self.server.on_client_connect(self._watch_camera)
         self._build_gui()
 
     def _build_gui(self):
@@ -210,14 +236,33 @@ class ViserBackend(Backend):
                                               thickness=3.0, thickness_units="screen", visible=False)
                       for n in col}
         self.labels = {n: sc.add_label(f"/overlay/{n}_label", n, visible=False) for n in ("toe", "shoulder")}
-        dist = 1.15 * (info.outer_radius + wall) / math.tan(math.radians(37.5))
-        self.server.initial_camera.position = (0.0, 0.0, z1 + dist)
-        self.server.initial_camera.look_at = (0.0, 0.0, 0.5 * (z0 + z1))
-        self.server.initial_camera.up = (0.0, 1.0, 0.0)
+        self._frame = (info.outer_radius + wall, z1, 0.5 * (z0 + z1))
+        cam = self.server.initial_camera
+        cam.position, cam.look_at = frame_camera(*self._frame, DEFAULT_ASPECT, cam.fov)
+        cam.up = (0.0, 1.0, 0.0)
+        self._aspects.clear()  # a new mill: every browser is framed again
         for client in self.server.get_clients().values():
-            client.camera.position = (0.0, 0.0, z1 + dist)
-            client.camera.look_at = (0.0, 0.0, 0.5 * (z0 + z1))
+            self._fit(client)
         self._info = info
+
+    # -- camera framing ------------------------------------------------------------------
+    def _watch_camera(self, client) -> None:
+        """Frame a new browser once it reports its canvas, and again whenever the canvas changes
+        shape (a resized window); the user's own orbiting and zooming are left alone."""
+        client.camera.on_update(lambda cam: self._fit(client))
+
+    def _fit(self, client) -> None:
+        cam = client.camera
+        if cam.update_timestamp == 0.0 or not cam.image_height or getattr(self, "_frame", None) is None:
+            return  # the browser has not said how big its canvas is yet
+        aspect = cam.image_width / cam.image_height
+        if abs(self._aspects.get(client.client_id, -1.0) - aspect) < 1e-3:
+            return
+        self._aspects[client.client_id] = aspect
+        position, look_at = frame_camera(*self._frame, aspect, cam.fov)
+        with client.atomic():
+            cam.position = position
+            cam.look_at = look_at
 
     # -- frames --------------------------------------------------------------------------
     def show(self, frame: Frame) -> None:
