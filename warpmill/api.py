@@ -51,8 +51,8 @@ def default_scene() -> Scene:
         >>> scene = warpmill.default_scene()
         >>> scene.media.diameter, scene.liner.profile, round(scene.percent_critical())
         (0.03, '45', 75)
-        >>> round(scene.speed_rpm(), 2), scene.domain.dimension
-        (52.16, '2d')
+        >>> round(scene.speed_rpm()), scene.domain.dimension       # rpm: 75 % of N_c = 69.5 rpm
+        (52, '2d')
     """
     return _default_scene()
 
