@@ -45,11 +45,9 @@ def untracked_touching_pairs(sim):
     r = sim.model.radius
     d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
     touching = (d < r[:, None] + r[None, :]) & ~np.eye(len(x), dtype=bool)
-    nb = sim.nbr[sim.nlist].numpy()
-    cnt = sim.nbr_count[sim.nlist].numpy()
+    ii, jj = sim.neighbor_pairs()
     listed = np.zeros_like(touching)
-    for i in range(len(x)):
-        listed[i, nb[i, : cnt[i]]] = True
+    listed[ii, jj] = True
     return touching & ~listed
 
 
