@@ -1,83 +1,271 @@
-"""Kernel speed: particle-steps per second, per dimension and thread count, and what
-each physics feature costs when present (all measured in one run, so ratios compare).
+"""Engine speed on what users run: a settled charge in a turning mill.
 
-Used by ``warpmill bench`` and ``benchmarks/bench_engine.py``.  Each case places the
-charge, turns the mill at 75 % critical and times ``steps`` steps after a warm-up
-(kernels compiled and cached first, first neighbour rebuilds done).
+Used by ``warpmill bench`` and ``benchmarks/bench_engine.py``.  Each case first
+settles its charge (``time.settle`` with the mill still, then ``TURN_REVOLUTIONS``
+of the turning mill), keeps that state in a cache (``~/.cache/warpmill/bench``,
+keyed by the scene), then restarts from it, steps ``WARM_STEPS`` (kernels
+compiled, springs re-grown, lists rebuilt) and times ``steps`` steps of the turning
+mill.  Where the time goes is measured per phase: the step kernel (ball-ball and
+ball-liner contacts and the integration, fused into one launch), neighbour
+rebuilds (hash grid + list), the host's flag checks and event drains; a probe
+sample (energies, centre of mass, torque) is timed on its own.  What each
+physics term costs comes from kernels built without it (the feature cases), all
+in one run so ratios compare.
+
+Groups: ``dims`` (2d / slab / 3d at 10, 20, 30 mm, the headline slab), ``sizes``
+(3d mills of 1e3 .. 1e6 balls of 10 mm), ``batch`` (batches of 2D mills), ``precision``,
+``features``; CPU cases on 1 and 2 threads.
 """
 
 from __future__ import annotations
 
+import hashlib
+import math
+import os
 import platform
 import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from .engine import Simulation
-from .scene import default_scene
+from .scene import Scene, default_scene
 
-ENGINE_CASES = [
-    ("2d reference (30 mm)", ['domain.dimension="2d"']),
-    ("2d 10 mm balls", ['domain.dimension="2d"', "media.diameter=0.01"]),
-    ("slab reference (30 mm, 90 mm slab)", ['domain.dimension="slab"']),
-    ("3d reference (30 mm, 0.4 m)", ['domain.dimension="3d"']),
-    ("3d 15 mm balls", ['domain.dimension="3d"', "media.diameter=0.015"]),
-]
-BIG_CASES = [
-    ("3d 10 mm balls", ['domain.dimension="3d"', "media.diameter=0.01"]),
-    ("3d 5 mm balls", ['domain.dimension="3d"', "media.diameter=0.005"]),
-    ("3d 1.2 m mill, 20 mm balls", ['domain.dimension="3d"', "mill.radius=0.6", "mill.length=1.2",
-                                    "media.diameter=0.02"]),
+TURN_REVOLUTIONS = 0.25
+"""Revolutions the settled charge turns before it is cached (the charge reaches its
+running shape: shoulder, toe and cascade form within a quarter turn)."""
+WARM_STEPS = 300
+"""Steps after a restart before timing (compilation, springs, first rebuilds)."""
+CACHE_VERSION = 1
+
+
+@dataclass
+class Case:
+    name: str
+    sets: list
+    group: str
+    worlds: int = 1
+    big: bool = False
+    """Only with --big (GPU sizes)."""
+    tags: dict = field(default_factory=dict)
+
+
+def _size_case(n_target: int, big: bool) -> Case:
+    """A 3d mill of about n_target balls of 10 mm: J = 30 %, length = diameter."""
+    # 3d reference: 0.4 m mill, length 0.4 m, holds ~17 300 balls of 10 mm
+    r = 0.2 * (n_target / 17300.0) ** (1.0 / 3.0)
+    return Case(f"3d {n_target:.0e} balls of 10 mm (D = {2 * r:.2f} m)",
+                ['domain.dimension="3d"', "media.diameter=0.01", f"mill.radius={r:.4f}", f"mill.length={2 * r:.4f}"],
+                "sizes", big=big, tags={"target_balls": n_target})
+
+
+HEADLINE = Case("slab 10 mm, 0.2 m slab (headline)",
+                ['domain.dimension="slab"', "domain.slab_thickness=0.2", "media.diameter=0.01"], "dims")
+CASES = [
+    Case("2d 30 mm (default run)", ['domain.dimension="2d"'], "dims"),
+    Case("2d 20 mm", ['domain.dimension="2d"', "media.diameter=0.02"], "dims"),
+    Case("2d 10 mm", ['domain.dimension="2d"', "media.diameter=0.01"], "dims"),
+    Case("slab 30 mm (90 mm slab)", ['domain.dimension="slab"'], "dims"),
+    Case("slab 20 mm (0.2 m slab)", ['domain.dimension="slab"', "domain.slab_thickness=0.2",
+                                     "media.diameter=0.02"], "dims"),
+    HEADLINE,
+    Case("3d 30 mm (0.4 m mill)", ['domain.dimension="3d"'], "dims"),
+    Case("3d 20 mm", ['domain.dimension="3d"', "media.diameter=0.02"], "dims"),
+    Case("3d 10 mm", ['domain.dimension="3d"', "media.diameter=0.01"], "dims"),
+    _size_case(1000, False),
+    _size_case(10000, False),
+    _size_case(100000, True),
+    _size_case(1000000, True),
+    *[Case(f"2d 30 mm, batch of {k}", ['domain.dimension="2d"'], "batch", worlds=k, big=k > 256)
+      for k in (1, 16, 256, 4096)],
+    Case("3d 20 mm float64", ['domain.dimension="3d"', "media.diameter=0.02", 'run.precision="float64"'],
+         "precision"),
 ]
 FEATURE_BASE = ['domain.dimension="3d"', "media.diameter=0.02"]
-FEATURE_CASES = [
+FEATURES = [
     ("baseline: lifters, friction, verlet, float32", []),
     ("events logged", ["run.events=true"]),
-    ("no friction (no tangential history)", ["materials.ball_ball.friction=0.0",
-                                             "materials.ball_liner.friction=0.0"]),
+    ("no friction (no tangential history)", ["materials.ball_ball.friction=0.0", "materials.ball_liner.friction=0.0"]),
     ("plain shell (no lifter code)", ['liner.kind="plain"']),
     ("symplectic Euler", ['time.integrator="symplectic_euler"']),
-    ("float64", ['run.precision="float64"']),
 ]
 
 
-def time_case(sets, device="cpu", threads=1, steps=2000):
-    s = default_scene().with_overrides(sets + [f'run.device="{device}"'])
-    sim = Simulation(s, threads=threads)
-    sim.set_omega(s.omega())
-    sim.step(200)
-    sim.state_numpy()
+def cache_dir() -> Path:
+    return Path(os.environ.get("WARPMILL_BENCH_CACHE", Path.home() / ".cache" / "warpmill" / "bench"))
+
+
+def _scenes(case: Case, device: str) -> list[Scene]:
+    s = default_scene().with_overrides(case.sets + [f'run.device="{device}"'])
+    if case.worlds == 1:
+        return [s]
+    # worlds of one batch differ in speed and lifter, as a sweep's do
+    out = []
+    for k in range(case.worlds):
+        pct = 60.0 + 30.0 * (k % 7) / 6.0
+        out.append(s.with_overrides([f"mill.speed_percent_critical={pct}", f'liner.profile="{("45", "75", "90")[k % 3]}"',
+                                     f"run.seed={k}"]))
+    return out
+
+
+def settled_charge(scenes: list[Scene], device: str, log=print) -> dict:
+    """Positions, velocities, spins and liner angles of the settled, turning charge of the
+    batch (computed once, then read from the cache)."""
+    from .engine import Simulation
+
+    key = hashlib.sha1((f"v{CACHE_VERSION} turn={TURN_REVOLUTIONS}\n" + "\n".join(
+        s.with_overrides(['run.device="cpu"', "run.threads=1"]).to_toml() for s in scenes)).encode()).hexdigest()[:16]
+    path = cache_dir() / f"{key}.npz"
+    if path.exists():
+        with np.load(path) as z:
+            return {k: z[k] for k in z.files}
+    t0 = time.perf_counter()
+    sim = Simulation(scenes, device=device)
+    settle = int(math.ceil(scenes[0].time.settle / sim.dt))
+    sim.step(settle)
+    sim.set_omega([s.omega() for s in scenes])
+    period = max(s.revolution_period() for s in scenes)
+    sim.step(int(math.ceil(TURN_REVOLUTIONS * period / sim.dt)))
+    x, v, w = sim.state_numpy()
+    out = {"x": x, "v": v, "w": w, "theta": sim.liner_angle(), "steps": np.array(sim.step_index)}
+    sim.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **out)
+    os.replace(tmp, path)
+    log(f"  (settled {sim.model.n_balls} balls in {sim.step_index} steps, {time.perf_counter() - t0:.0f} s; cached)")
+    return out
+
+
+def _sync(sim):
+    import warp as wp
+
+    if not sim.device.is_cpu:
+        wp.synchronize_device(sim.device)
+
+
+def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: int = 1, steps: int = 2000) -> dict:
+    """Time ``steps`` steps of the turning mill from the settled charge, per phase."""
+    from .engine import Simulation
+    from .run import Probe
+
+    sim = Simulation(scenes, positions=charge["x"], velocities=charge["v"], spins=charge["w"], threads=threads,
+                     overlaps="allow", device=device)
+    sim.set_omega([s.omega() for s in scenes])
+    sim.set_liner_angle(charge["theta"])
+    sim.step(WARM_STEPS)
+    _sync(sim)
+    timers = Counter()
+    build = sim.build_neighbors
+
+    def timed_build():
+        t = time.perf_counter()
+        build()
+        _sync(sim)
+        timers["neighbor_build"] += time.perf_counter() - t
+
+    sim.build_neighbors = timed_build
     rebuilds0 = sim.n_rebuilds
     t0 = time.perf_counter()
     sim.step(steps)
-    x = sim.state_numpy()[0]  # completes the work on any device
-    dt = time.perf_counter() - t0
+    _sync(sim)
+    total = time.perf_counter() - t0
+    probe = Probe(sim)
+    t1 = time.perf_counter()
+    probe.sample()
+    sample_s = time.perf_counter() - t1
+    x = sim.state_numpy()[0]
     if not np.all(np.isfinite(x)):
-        raise RuntimeError(f"benchmark case {sets} went non-finite")
+        raise RuntimeError(f"benchmark case went non-finite: {scenes[0].to_dict()}")
     n = sim.model.n_balls
     sim.close()
-    return {"balls": n, "threads": sim.threads, "steps": steps, "seconds": dt,
-            "particle_steps_per_s": n * steps / dt, "us_per_step": 1e6 * dt / steps,
-            "rebuilds": sim.n_rebuilds - rebuilds0, "kernel": sim.features.label()}
+    step_s = total - timers["neighbor_build"]
+    return {"balls": n, "worlds": len(scenes), "threads": sim.threads, "steps": steps, "seconds": total,
+            "particle_steps_per_s": n * steps / total, "us_per_step": 1e6 * total / steps,
+            "ns_per_ball_step": 1e9 * total / (steps * n), "rebuilds": sim.n_rebuilds - rebuilds0,
+            "phases_us_per_step": {"step_kernel_and_host": 1e6 * step_s / steps,
+                                   "neighbor_build": 1e6 * timers["neighbor_build"] / steps,
+                                   "probe_sample_us_each": 1e6 * sample_s},
+            "kernel": sim.features.label(), "dt_s": sim.dt}
 
 
-def run_bench(device="cpu", steps=2000, big=False, features=True, log=print) -> dict:
-    rows, feats = [], []
-    thread_opts = (1, 2) if device == "cpu" else (1,)
-    for name, sets in ENGINE_CASES + (BIG_CASES if big else []):
+def machine() -> dict:
+    import warp as wp
+
+    info = {"machine": platform.machine(), "processor": platform.processor(), "cpus": os.cpu_count(),
+            "python": platform.python_version(), "warp": wp.__version__, "numpy": np.__version__}
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    info["cpu_model"] = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return info
+
+
+def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=None, threads=None,
+              features: bool = True, log=print) -> dict:
+    """All cases of ``groups`` (default: every group) on ``device``; returns the results."""
+    import warp as wp
+
+    dev = wp.get_device(device)
+    is_cpu = dev.is_cpu
+    thread_opts = threads or ((1, 2) if is_cpu else (1,))
+    rows = []
+    for case in CASES:
+        if (groups and case.group not in groups) or (case.big and not big):
+            continue
+        scenes = _scenes(case, device)
+        log(f"{case.name}")
+        charge = settled_charge(scenes, device, log)
         for th in thread_opts:
-            r = dict(time_case(sets, device, th, steps), case=name)
+            r = dict(time_case(scenes, charge, device, th, steps), case=case.name, group=case.group, **case.tags)
             rows.append(r)
-            log(f"{name:38s} threads={r['threads']} balls={r['balls']:7d} "
-                f"{r['particle_steps_per_s']:.3e} particle-steps/s  {r['us_per_step']:8.1f} us/step")
-    if features:
+            log(f"  threads={r['threads']} balls={r['balls']:8d} {r['particle_steps_per_s']:.3e} particle-steps/s "
+                f"{r['us_per_step']:9.1f} us/step {r['ns_per_ball_step']:7.1f} ns/ball-step "
+                f"(rebuild {r['phases_us_per_step']['neighbor_build']:.1f} us/step, {r['rebuilds']} rebuilds)")
+    feats = []
+    if features and (not groups or "features" in groups):
         base = None
-        for name, sets in FEATURE_CASES:
-            r = dict(time_case(FEATURE_BASE + sets, device, 1, steps), case=name)
+        for name, sets in FEATURES:
+            case = Case(name, FEATURE_BASE + sets, "features")
+            scenes = _scenes(case, device)
+            log(f"feature: {name}")
+            r = dict(time_case(scenes, settled_charge(scenes, device, log), device, 1, steps), case=name)
             base = base or r["us_per_step"]
             r["cost_vs_baseline"] = r["us_per_step"] / base
             feats.append(r)
-            log(f"feature: {name:42s} {r['us_per_step']:8.1f} us/step  x{r['cost_vs_baseline']:.2f} "
-                f"[{r['kernel']}]")
-    return {"machine": platform.processor() or platform.machine(), "device": device, "steps": steps,
-            "cases": rows, "features": feats}
+            log(f"  {r['us_per_step']:8.1f} us/step  x{r['cost_vs_baseline']:.2f} [{r['kernel']}]")
+    return {"machine": machine(), "device": str(dev), "steps": steps, "warm_steps": WARM_STEPS,
+            "turn_revolutions_before_timing": TURN_REVOLUTIONS, "cases": rows, "features": feats}
+
+
+def plot_bench(res: dict, path: str) -> None:
+    """Particle-steps per second against the number of balls, one line per group and
+    thread count (log-log: linear growth of the cost with N is a flat line)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5), constrained_layout=True)
+    series = {}
+    for r in res["cases"]:
+        series.setdefault((r["group"], r["threads"]), []).append((r["balls"], r["particle_steps_per_s"], r["case"]))
+    for (group, th), pts in sorted(series.items()):
+        pts.sort()
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=f"{group}, {th} thread(s)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("balls (all worlds)")
+    ax.set_ylabel("particle-steps per second")
+    m = res["machine"]
+    ax.set_title(f"warpmill bench on {res['device']} ({m.get('cpu_model', m['processor'])[:40]}), settled turning charges",
+                 fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

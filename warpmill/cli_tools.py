@@ -7,29 +7,41 @@ import sys
 
 
 def add_bench_parser(sub) -> None:
-    b = sub.add_parser("bench", help="measure kernel speed (particle-steps/s) and feature costs",
-                       description="Time the engine on the reference mill in 2d/slab/3d, on 1 and 2 CPU "
-                                   "threads (or the GPU), and what each physics feature costs.")
+    b = sub.add_parser("bench", help="measure engine speed on a settled, turning charge",
+                       description="Time the engine on settled charges of turning mills (2d/slab/3d, 10-30 mm "
+                                   "balls, mills of 1e3-1e6 balls, batches of worlds), on 1 and 2 CPU threads or the "
+                                   "GPU, per phase, and what each physics feature costs. Settled charges are cached "
+                                   "in ~/.cache/warpmill/bench (WARPMILL_BENCH_CACHE).")
     b.add_argument("--device", default="cpu", help="cpu or cuda:N")
     b.add_argument("--steps", type=int, default=2000, help="timed steps per case (default 2000)")
-    b.add_argument("--big", action="store_true", help="add large 3D mills (GPU sizes)")
-    b.add_argument("--no-features", action="store_true", help="skip the feature-cost cases")
-    b.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    b.add_argument("--big", action="store_true", help="add the GPU sizes (1e5 and 1e6 balls, 4096 worlds)")
+    b.add_argument("--groups", nargs="+", choices=["dims", "sizes", "batch", "precision", "features"],
+                   help="only these groups of cases (default: all)")
+    b.add_argument("--threads", nargs="+", type=int, choices=[1, 2], help="CPU threads to time (default: 1 2)")
+    b.add_argument("--json", "--out", dest="json", metavar="FILE", help="also write the results as JSON")
+    b.add_argument("--plot", metavar="FILE.png", help="also draw particle-steps/s against balls")
     b.set_defaults(func=cmd_bench)
 
 
 def cmd_bench(args) -> int:
-    from .bench import run_bench
+    import shlex
+
+    from .bench import plot_bench, run_bench
 
     if args.steps < 10:
         print("warpmill: error: --steps must be >= 10", file=sys.stderr)
         return 2
-    res = run_bench(args.device, args.steps, args.big, not args.no_features,
+    res = run_bench(args.device, args.steps, args.big, groups=args.groups, threads=args.threads,
                     log=lambda s: print(s, flush=True))
-    print(f"machine: {res['machine']}, device {res['device']}")
+    res["command"] = " ".join(shlex.quote(a) for a in sys.argv)
+    m = res["machine"]
+    print(f"machine: {m.get('cpu_model', m['processor'])}, {m['cpus']} cpus, device {res['device']}, "
+          f"warp {m['warp']}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)
+    if args.plot:
+        plot_bench(res, args.plot)
     return 0
 
 

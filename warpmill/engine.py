@@ -25,12 +25,11 @@ from warpmill.kernels.step import make_step_kernel, tick
 from warpmill.kernels.types import make_types
 
 from . import state as st
+from .device import init_warp
 from .schema import KIND_BALL_BALL, element_kind
 from .model import Model, build_model
 from .scene import Scene
 
-wp.config.quiet = True
-wp.config.log_level = getattr(wp, "LOG_WARNING", getattr(wp.config, "log_level", None))
 
 _CALLED_ONCE: set = set()
 """CPU kernels (by id) already run once in this process.  Warp's CPU backend JIT-links a
@@ -93,7 +92,7 @@ class Simulation:
         liner_slots: int = 4,
         graphs: bool | None = None,
     ):
-        wp.init()
+        init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
         m = self.model
         self.scenes = m.scenes
