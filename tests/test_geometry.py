@@ -205,3 +205,14 @@ def test_load_polyline_csv(tmp_path):
     f.write_text("x,y\n1,2\nnan,3\n4,5\n")
     with pytest.raises(SceneError, match=r"liner.polyline_csv.*non-finite"):
         load_polyline_csv(f)
+
+
+def test_geometry_does_not_import_the_scene():
+    """The dependency is one way: warpmill.scene imports warpmill.geometry (to validate its liner),
+    warpmill.geometry works from plain fields and never imports the scene."""
+    import subprocess
+    import sys
+
+    code = "import sys, warpmill.geometry; print('warpmill.scene' in sys.modules)"
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and p.stdout.strip() == "False", (p.stdout, p.stderr)

@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .scene import SceneError
+from .scene_rules import SceneError
 
 
 @dataclass
@@ -126,7 +126,9 @@ def _empty():
 
 
 def build_liner(scene) -> LinerGeometry:
-    """Liner geometry of a scene (scene.liner, scene.mill) at liner angle 0."""
+    """Liner geometry of a scene at liner angle 0, from its plain fields: scene.liner (kind, count,
+    dimensions(), polyline / polyline_csv) and scene.mill (radius, direction).  This module does not
+    import warpmill.scene (the scene imports it to validate its liner)."""
     liner, mill = scene.liner, scene.mill
     R = float(mill.radius)
     if liner.kind == "plain":

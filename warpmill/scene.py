@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from . import physics
+from .geometry import LinerGeometry, build_liner
 from .scene_rules import (  # noqa: F401  (SceneError, flatten and read_toml are re-exported)
     PAIR_RULES, SCHEMA, SceneError, coerce_table, emit_table, flatten, fmt_g, get_field, parse_value, read_toml,
 )
@@ -264,9 +265,8 @@ class Scene:
             return float(self.time.dt)
         return self.contact_time() / self.time.steps_per_contact
 
-    def geometry(self):
+    def geometry(self) -> LinerGeometry:
         """The liner geometry (warpmill.geometry.LinerGeometry)."""
-        from .geometry import build_liner
         return build_liner(self)
 
     # ---- validation
