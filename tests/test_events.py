@@ -7,7 +7,7 @@ import pytest
 from helpers import analytic_contact_time, scene
 from warpmill.engine import Simulation
 from warpmill.io import RunWriter, read_run
-from warpmill.kernels.events import KIND_BALL_BALL, KIND_BALL_SHELL
+from warpmill.schema import KIND_BALL_BALL, KIND_BALL_ENDWALL, KIND_BALL_LIFTER, KIND_BALL_SHELL, KIND_NAMES
 from warpmill.run import SERIES, run
 
 
@@ -20,10 +20,10 @@ def test_event_dissipation_equals_contact_dissipation(dim):
     sim.step(6000)
     _, dn, dt = sim.take_accumulators()
     ev = sim.take_events(close_open=True)
-    kinds = np.bincount(ev["kind"], minlength=4)
-    assert kinds[0] > 0 and kinds[1] + kinds[2] > 0
+    kinds = np.bincount(ev["kind"], minlength=len(KIND_NAMES))
+    assert kinds[KIND_BALL_BALL] > 0 and kinds[KIND_BALL_LIFTER] + kinds[KIND_BALL_SHELL] > 0
     if dim == "3d":
-        assert kinds[3] > 0  # end walls
+        assert kinds[KIND_BALL_ENDWALL] > 0
     np.testing.assert_allclose(ev["dn"].sum(), dn.sum(), rtol=1e-9)
     np.testing.assert_allclose(ev["dt"].sum(), dt.sum(), rtol=1e-9)
     assert np.all(ev["t1"] >= ev["t0"]) and np.all(ev["e_imp"] >= 0)
@@ -67,4 +67,4 @@ def test_run_records_events_in_file(tmp_path):
     assert len(data["events"]["t0"]) == len(res.events) > 0
     total = res.series["dissipated_energy"][-1, 0]
     np.testing.assert_allclose(data["events"]["dn"].sum() + data["events"]["dt"].sum(), total, rtol=1e-4)
-    assert (data["events"]["kind"] == KIND_BALL_SHELL).any() or (data["events"]["kind"] == 1).any()
+    assert (data["events"]["kind"] == KIND_BALL_SHELL).any() or (data["events"]["kind"] == KIND_BALL_LIFTER).any()

@@ -24,7 +24,7 @@ import pytest
 from helpers import scene, sphere_mass
 from warpmill.engine import Simulation
 from warpmill.geometry import build_liner
-from warpmill.kernels.events import KIND_BALL_LIFTER
+from warpmill.schema import KIND_BALL_LIFTER
 
 R = 0.2  # shell radius [m] (SPEC §1: D = 0.4 m)
 KN = 4.0e5  # ball-wall normal stiffness [N/m] (SPEC Table 1)

@@ -10,7 +10,8 @@ import pytest
 
 from helpers import bouncing_ball, scene, sphere_mass
 from warpmill.engine import Simulation
-from warpmill.schema import KIND_BALL_SHELL
+from warpmill.schema import (EVENT_DTYPE, KIND_BALL_BALL, KIND_BALL_ENDWALL, KIND_BALL_LIFTER, KIND_BALL_SHELL,
+                             KIND_NAMES)
 
 from warpmill.analysis.spectra import (
     GROUPS,
@@ -24,13 +25,9 @@ from warpmill.analysis.spectra import (
     window_weights,
 )
 
-DTYPE = np.dtype([("kind", "i4"), ("world", "i4"), ("i", "i4"), ("j", "i4"), ("t0", "f8"),
-                  ("t1", "f8"), ("e_imp", "f8"), ("dn", "f8"), ("dt", "f8")])
-
-
 def events(kind, t0, t1, e_imp, dn=None, dt=None, world=0):
     n = len(np.atleast_1d(t0))
-    ev = np.zeros(n, dtype=DTYPE)
+    ev = np.zeros(n, dtype=EVENT_DTYPE)
     ev["kind"], ev["world"], ev["t0"], ev["t1"], ev["e_imp"] = kind, world, t0, t1, e_imp
     ev["dn"] = 0.0 if dn is None else dn
     ev["dt"] = 0.0 if dt is None else dt
@@ -60,7 +57,7 @@ def test_uniform_energies_in_known_classes():
     T = 2.0
     e = np.r_[np.full(100, 1.5e-3), np.full(30, 2e-2), np.full(5, 0.5)]
     t0 = np.linspace(0.1, 1.9, len(e))
-    ev = events(0, t0, t0 + 1e-4, e)
+    ev = events(KIND_BALL_BALL, t0, t0 + 1e-4, e)
     edges = energy_classes(1e-3, 1.0, per_decade=1)  # 1e-3, 1e-2, 1e-1, 1
     s = spectrum(ev, (0.0, T), "impact", edges=edges)
     # arrays: bottom, [1e-3,1e-2), [1e-2,1e-1), [1e-1,1), top
@@ -83,7 +80,7 @@ def test_uniform_energies_in_known_classes():
     s2 = spectrum(ev, (0.0, T), "impact")
     assert s2["counts"][-1] == 0 and s2["counts"].sum() == 135
     # a read_run-like dict of columns gives the same
-    cols = {k: ev[k] for k in DTYPE.names}
+    cols = {k: ev[k] for k in EVENT_DTYPE.names}
     np.testing.assert_array_equal(spectrum(cols, (0.0, T), edges=edges)["f"], s["f"])
     np.testing.assert_array_equal(spectrum({"events": cols}, (0.0, T), edges=edges)["f"], s["f"])
 
@@ -95,7 +92,7 @@ def test_dissipated_sum_equals_total_when_window_covers_everything():
     t1 = t0 + rng.exponential(0.05, n)  # some long contacts
     dn = rng.lognormal(-8, 2, n)
     dt = np.where(rng.random(n) < 0.2, 0.0, rng.lognormal(-9, 2, n))  # frictionless ones: 0
-    ev = events(rng.integers(0, 4, n), t0, t1, rng.lognormal(-6, 2, n), dn, dt)
+    ev = events(rng.integers(0, len(KIND_NAMES), n), t0, t1, rng.lognormal(-6, 2, n), dn, dt)
     T = (0.0, t1.max() + 1e-9)
     dur = T[1] - T[0]
     for q, total in [("dissipated", dn + dt), ("dissipated_normal", dn), ("dissipated_tangential", dt)]:
@@ -117,7 +114,7 @@ def test_dissipated_sum_equals_total_when_window_covers_everything():
 def test_bottom_class_collects_zero_energy_events():
     e = np.array([0.0, 0.0, 0.0, 1e-3, 5e-3, 2e-2])
     t0 = np.linspace(0.0, 0.9, 6)
-    ev = events(1, t0, t0 + 0.01, e, dn=e * 0.5, dt=np.zeros(6))
+    ev = events(KIND_BALL_LIFTER, t0, t0 + 0.01, e, dn=e * 0.5, dt=np.zeros(6))
     s = spectrum(ev, (0.0, 1.0), "impact")
     assert s["counts"][0] == 3 and s["I"][0] == 0.0 and s["lower"][0] == -np.inf
     assert s["counts"].sum() == 6
@@ -135,7 +132,7 @@ def test_bottom_class_collects_zero_energy_events():
 
 def test_proration_of_a_long_event_straddling_the_window_edge():
     # a resting contact from 0.5 s to 2.5 s dissipating 4 J; window [1, 2): half of it, 1 s
-    ev = events(np.array([1, 0]), np.array([0.5, 1.2]), np.array([2.5, 1.21]),
+    ev = events(np.array([KIND_BALL_LIFTER, KIND_BALL_BALL]), np.array([0.5, 1.2]), np.array([2.5, 1.21]),
                 np.array([1e-3, 0.1]), dn=np.array([3.0, 0.2]), dt=np.array([1.0, 0.0]))
     w = window_weights(ev["t0"], ev["t1"], (1.0, 2.0), clip=True)
     np.testing.assert_allclose(w, [0.5, 1.0])
@@ -161,7 +158,7 @@ def test_proration_of_a_long_event_straddling_the_window_edge():
 
 
 def test_group_selection_and_worlds():
-    kinds = np.array([0, 0, 0, 1, 2, 2, 3, 3, 3, 3])
+    kinds = np.repeat([KIND_BALL_BALL, KIND_BALL_LIFTER, KIND_BALL_SHELL, KIND_BALL_ENDWALL], [3, 1, 2, 4])
     t0 = np.linspace(0.0, 0.9, 10)
     ev = events(kinds, t0, t0 + 0.01, np.full(10, 1e-2), world=np.array([0] * 5 + [1] * 5))
     win = (0.0, 1.0)
@@ -169,8 +166,8 @@ def test_group_selection_and_worlds():
     for g, n in expect.items():
         s = spectrum(ev, win, kinds=g)
         assert s["total"]["count"] == n and s["group"] == g and s["kinds"] == GROUPS[g]
-    assert spectrum(ev, win, kinds=[1, 2, 3])["group"] == "ball-liner"
-    assert spectrum(ev, win, kinds=2)["total"]["count"] == 2
+    assert spectrum(ev, win, kinds=[KIND_BALL_LIFTER, KIND_BALL_SHELL, KIND_BALL_ENDWALL])["group"] == "ball-liner"
+    assert spectrum(ev, win, kinds=KIND_BALL_SHELL)["total"]["count"] == 2
     assert spectrum(ev, win, world=1)["total"]["count"] == 5
     assert spectrum(ev, win, kinds="ball-shell", world=0)["total"]["count"] == 1
     with pytest.raises(ValueError):

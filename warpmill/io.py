@@ -42,6 +42,8 @@ from typing import Any, Mapping, Sequence
 import h5py
 import numpy as np
 
+from .schema import EVENT_FIELDS, EVENT_UNITS, KIND_NAMES
+
 FORMAT = "warpmill-run"
 FORMAT_VERSION = 1
 
@@ -81,14 +83,6 @@ LIBVER = ("v108", "latest")
 open after a crash (version 3, of ``libver="latest"``, is refused until ``h5clear -s``)."""
 LOCK_WAIT_S = 2.0
 """How long a writer (or ``read_run``) waits for a file another process has open."""
-
-
-EVENT_FIELDS = (("kind", "i4"), ("world", "i4"), ("i", "i4"), ("j", "i4"), ("t0", "f8"), ("t1", "f8"),
-                ("e_imp", "f8"), ("dn", "f8"), ("dt", "f8"))
-"""Collision event table: one row per event from first touch (t0) to separation (t1)."""
-EVENT_UNITS = {"kind": "1", "world": "1", "i": "1", "j": "1", "t0": "s", "t1": "s",
-               "e_imp": "J (impact energy 1/2 m* v_n^2 at first touch)",
-               "dn": "J (normal dissipation)", "dt": "J (tangential dissipation)"}
 
 
 def _unit(name: str) -> str:
@@ -253,10 +247,10 @@ class RunWriter:
                                        chunks=chunk, dtype="f8" if name == "time" else "f4")
             ds.attrs["units"] = UNITS[name]
         ev = f.create_group("events")
-        for name, dtype in EVENT_FIELDS:
+        for name, dtype, _, _ in EVENT_FIELDS:
             ds = ev.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(8192,), dtype=dtype)
             ds.attrs["units"] = EVENT_UNITS[name]
-        ev.attrs["kinds"] = "0 ball-ball, 1 ball-lifter, 2 ball-shell, 3 ball-endwall"
+        ev.attrs["kinds"] = ", ".join(f"{k} {name}" for k, name in enumerate(KIND_NAMES))
 
     # -- appends ----------------------------------------------------------------
     def append_series(self, row: Mapping[str, float | np.ndarray]) -> None:
@@ -293,17 +287,17 @@ class RunWriter:
         if frames:
             for k, name in enumerate(FRAME_NAMES):
                 _extend(f["frames"][name], np.stack([fr[k] for fr in frames]))
-        for name, _ in EVENT_FIELDS if events else ():
+        for name, *_ in EVENT_FIELDS if events else ():
             _extend(f["events"][name], np.concatenate([ev[name] for ev in events]))
 
     def append_events(self, events: np.ndarray) -> None:
-        """Append collision events: a structured array with the fields of EVENT_FIELDS
-        (``Simulation.take_events()``); ``kind``: 0 ball-ball, 1 ball-lifter,
-        2 ball-shell, 3 ball-endwall; ``j``: partner ball or liner element."""
+        """Append collision events: a structured array with the fields of
+        ``warpmill.schema.EVENT_FIELDS`` (``Simulation.take_events()``); ``kind``: an index of
+        ``KIND_NAMES``; ``j``: partner ball or liner element."""
         self._check_open()
         if not len(events):
             return
-        self._ebuf.append({name: np.array(events[name], dtype=dt) for name, dt in EVENT_FIELDS})
+        self._ebuf.append({name: np.array(events[name], dtype=dt) for name, dt, _, _ in EVENT_FIELDS})
         self._tick()
 
     def append_frame(self, t: float, liner_angle, positions, velocities, spins) -> None:
@@ -468,7 +462,7 @@ def read_run(path) -> dict[str, Any]:
     """Read a run file, complete or not (a live or dead writer's file is read to its last flush).
 
     Returns {"status", "attrs", "scene_toml", "scene" (flattened attrs), "model",
-    "series", "frames", "events" (columns of EVENT_FIELDS), "units", "summary",
+    "series", "frames", "events" (columns of schema.EVENT_FIELDS), "units", "summary",
     "analysis": {name: {"arrays", "attrs"}}}.
     Series (and frames) are cut to their common length, so rows line up.
     """
@@ -481,7 +475,7 @@ def read_run(path) -> dict[str, Any]:
             g = f.get(grp, {})
             n = min((g[k].shape[0] for k in g if grp != "model"), default=None)
             out[grp] = {k: (g[k][:n] if grp != "model" else g[k][()]) for k in g}
-            if grp != "events":  # event units are EVENT_UNITS
+            if grp != "events":  # event units are schema.EVENT_UNITS
                 out["units"].update({k: g[k].attrs["units"] for k in g if "units" in g[k].attrs})
         out["summary"] = {}
         if "summary" in f:

@@ -2,7 +2,7 @@
 
 Used by the kernels (``kernels/events.py`` builds its ``Event`` struct from
 ``EVENT_FIELDS``), the engine, the run file (``io.py``), the spectra
-(``analysis/spectra.py``) and the sweep workers.
+(``analysis/spectra.py``) and the sweep workers (``sweep/worker.py``).
 
 An event runs from a contact's first touch (t0) to its separation (t1).
 """
@@ -27,14 +27,15 @@ EVENT_FIELDS = (
     ("t0", "f8", "s", "first touch"),
     ("t1", "f8", "s", "separation"),
     ("e_imp", "f8", "J", "impact energy 1/2 m* v_n^2 at first touch"),
-    ("dn", "f8", "J", "energy dissipated in the normal direction"),
-    ("dt", "f8", "J", "energy dissipated in the tangential direction"),
+    ("dn", "f8", "J", "normal dissipation"),
+    ("dt", "f8", "J", "tangential dissipation"),
 )
 """(name, numpy type, unit, meaning) of each column of the event table."""
 
 EVENT_DTYPE = np.dtype([(name, typ) for name, typ, _, _ in EVENT_FIELDS])
-EVENT_UNITS = {name: (unit if unit == "1" else f"{unit} ({what})") for name, _, unit, what in EVENT_FIELDS}
-"""Unit of each column, with its meaning where it has a physical unit (the run file's attrs)."""
+EVENT_UNITS = {name: (f"{unit} ({what})" if unit == "J" else unit) for name, _, unit, what in EVENT_FIELDS}
+"""Unit of each column (the run file's ``units`` attrs); the energies, which share the unit J,
+with their meaning."""
 
 # Liner elements of a world: the shell circle, the two end walls, then the world's
 # segments (lifter faces / polyline edges, ids FIRST_ELEMENT_ID + k over the whole

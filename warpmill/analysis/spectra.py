@@ -3,8 +3,9 @@
 Pure numpy.  Input: the collision events of a run, as returned by
 ``warpmill.engine.Simulation.take_events()`` (a structured array) or as stored in a run file
 (``warpmill.io.read_run(path)["events"]``, a dict of column arrays; the whole ``read_run``
-dict is accepted too).  Fields used: ``kind`` (0 ball-ball, 1 ball-lifter, 2 ball-shell,
-3 ball-endwall), ``world``, ``t0`` (first touch, s), ``t1`` (separation, s), ``e_imp``
+dict is accepted too); the columns are those of ``warpmill.schema.EVENT_FIELDS``.  Fields used:
+``kind`` (``warpmill.schema.KIND_NAMES``: ball-ball, ball-lifter, ball-shell, ball-endwall),
+``world``, ``t0`` (first touch, s), ``t1`` (separation, s), ``e_imp``
 (impact energy 1/2 m* v_n^2 at first touch, J), ``dn`` / ``dt`` (energy dissipated during the
 event in the normal / tangential direction, J).
 
@@ -48,9 +49,8 @@ Per class i:
 * ``D[j] = Σ_{i<=j} d[i]`` -- cumulative energy density (W); D[-1] is the total power;
 * ``counts[i]`` -- number of events with w_k > 0 in the class; ``weight[i] = Σ w_k``.
 
-Groups of contact kinds (``GROUPS``): "ball-ball" (0), "ball-liner" (1, 2, 3: lifters, shell
-and end walls together, the study's "ball-lifter/shell"), "ball-lifter" (1),
-"ball-shell" (2), "ball-endwall" (3), "all".
+Groups of contact kinds (``GROUPS``): "ball-ball", "ball-liner" (lifters, shell and end walls
+together, the study's "ball-lifter/shell"), "ball-lifter", "ball-shell", "ball-endwall", "all".
 
 Worlds: ``world=None`` takes the events of every world together (rates add up); a batch of
 different mills should be analysed one world at a time (``world=w``).
@@ -63,22 +63,25 @@ from typing import Any
 
 import numpy as np
 
-KIND_NAMES = ("ball-ball", "ball-lifter", "ball-shell", "ball-endwall")
+from ..schema import EVENT_FIELDS, KIND_BALL_BALL, KIND_BALL_ENDWALL, KIND_BALL_LIFTER, KIND_BALL_SHELL, KIND_NAMES
 
 GROUPS: dict[str, tuple[int, ...]] = {
-    "ball-ball": (0,),
-    "ball-liner": (1, 2, 3),
-    "ball-lifter": (1,),
-    "ball-shell": (2,),
-    "ball-endwall": (3,),
-    "all": (0, 1, 2, 3),
+    "ball-ball": (KIND_BALL_BALL,),
+    "ball-liner": (KIND_BALL_LIFTER, KIND_BALL_SHELL, KIND_BALL_ENDWALL),
+    "ball-lifter": (KIND_BALL_LIFTER,),
+    "ball-shell": (KIND_BALL_SHELL,),
+    "ball-endwall": (KIND_BALL_ENDWALL,),
+    "all": tuple(range(len(KIND_NAMES))),
 }
-"""Contact-kind groups: name -> event kinds."""
+"""Contact-kind groups: name -> event kinds (``warpmill.schema``)."""
 
 QUANTITIES = ("impact", "dissipated", "dissipated_normal", "dissipated_tangential")
 """Energies a spectrum can class: impact energy e_imp, dissipation dn + dt, dn, dt."""
 
-_FIELDS = ("kind", "world", "t0", "t1", "e_imp", "dn", "dt")
+_FIELDS = tuple(name for name, *_ in EVENT_FIELDS if name not in ("i", "j"))
+"""The event columns a spectrum reads: all but the partners."""
+_FLOAT_FIELDS = tuple(name for name, typ, *_ in EVENT_FIELDS if typ == "f8")
+"""Times and energies, read as float64."""
 
 
 # ---------------------------------------------------------------------------- input
@@ -101,7 +104,7 @@ def _columns(events: Any) -> dict[str, np.ndarray]:
     n = len(np.asarray(get("kind")))
     cols = {f: np.asarray(get(f)).reshape(-1) for f in _FIELDS if f in names}
     cols.setdefault("world", np.zeros(n, dtype=np.int32))
-    for f in ("t0", "t1", "e_imp", "dn", "dt"):
+    for f in _FLOAT_FIELDS:
         cols[f] = cols[f].astype(np.float64, copy=False)
     if any(len(c) != n for c in cols.values()):
         raise ValueError("events: columns of different lengths")

@@ -14,6 +14,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from ..schema import FIRST_ELEMENT_ID, KIND_BALL_BALL, KIND_BALL_LIFTER
 from .common import DEVICE_ENV, FAIL_ENV, FAKE_GPUS_ENV, ROUTES
 
 # ----------------------------------------------------------------------------- devices
@@ -101,12 +102,12 @@ class WorldSplitter:
         off = self.offsets[w]
         ev["world"] = 0
         ev["i"] -= off
-        bb = ev["kind"] == 0
+        bb = ev["kind"] == KIND_BALL_BALL
         ev["j"][bb] -= off
         seg0, seg1 = int(m.seg_start[w]), int(m.seg_start[w + 1])
         n_seg_all, p0 = int(m.seg_start[-1]), int(m.pt_start[w])
-        first = 3  # warpmill.kernels.contacts.FIRST_ELEMENT_ID: shell 0, end walls 1, 2
-        lift = ev["kind"] == 1
+        first = FIRST_ELEMENT_ID  # the batch's segments from here on, then its corners (warpmill.schema)
+        lift = ev["kind"] == KIND_BALL_LIFTER
         j = ev["j"]
         pt = lift & (j >= first + n_seg_all)
         seg = lift & ~pt
