@@ -25,7 +25,7 @@ SCENE = {"name": "test mill", "mill": {"diameter": 0.4, "lifters": [1, 2, 3], "p
 
 def static():
     return {"radii": np.full(N_BALLS, 0.015), "masses": np.full(N_BALLS, 0.11),
-            "ball_world": np.arange(N_BALLS) % N_WORLDS, "liner_polygons": np.zeros((12, 4, 2)),
+            "ball_world": np.arange(N_BALLS) % N_WORLDS, "liner_vertices": np.zeros((48, 2)),
             "custom_thing": (np.ones(3), "kg")}
 
 
@@ -91,7 +91,7 @@ def test_units_on_every_dataset(tmp_path):
         for grp in ("series", "frames"):
             for name, ds in f[grp].items():
                 assert ds.attrs["units"] == UNITS[name], name
-        for name in ("radii", "masses", "ball_world", "liner_polygons"):
+        for name in ("radii", "masses", "ball_world", "liner_vertices"):
             assert f["model"][name].attrs["units"] == UNITS[name]
         assert f["model/custom_thing"].attrs["units"] == "kg"
     assert read_run(path)["units"]["power_torque"] == "W"

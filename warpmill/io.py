@@ -48,32 +48,24 @@ FORMAT = "warpmill-run"
 FORMAT_VERSION = 1
 
 UNITS: dict[str, str] = {
-    # time and mill motion
-    "time": "s", "step": "1", "wall_time": "s", "dt": "s", "revolution": "1",
-    "liner_angle": "rad", "omega": "rad/s", "speed_fraction": "1",
+    # series (warpmill.run.SERIES): time and mill motion
+    "time": "s", "revolution": "1", "liner_angle": "rad",
     # power, by the three routes of SPEC §2
     "torque": "N m", "power_torque": "W", "power_balance": "W", "power_dissipation": "W",
     # energies
-    "kinetic_energy": "J", "translational_energy": "J", "rotational_energy": "J",
-    "potential_energy": "J", "elastic_energy": "J", "total_energy": "J",
-    "dissipated_energy": "J", "dissipated_normal": "J", "dissipated_tangential": "J",
-    "dissipated_friction": "J", "dissipated_ball_ball": "J", "dissipated_ball_wall": "J",
-    "work_liner": "J",
+    "kinetic_energy": "J", "potential_energy": "J", "elastic_energy": "J",
+    "dissipated_energy": "J", "dissipated_normal": "J", "dissipated_tangential": "J", "work_liner": "J",
     # charge centre of mass
-    "com_x": "m", "com_y": "m", "com_z": "m", "charge_mass": "kg",
-    # contacts
-    "n_contacts": "1", "n_ball_ball": "1", "n_ball_wall": "1", "n_sliding": "1",
-    "max_overlap": "m", "mean_overlap": "m", "max_speed": "m/s", "max_spin": "rad/s",
+    "com_x": "m", "com_y": "m",
     # frames
     "positions": "m", "velocities": "m/s", "spins": "rad/s",
     # model (static)
     "radii": "m", "masses": "kg", "inertia": "kg m^2", "ball_world": "1",
-    "liner_polygons": "m", "liner_vertices": "m", "liner_offsets": "1", "liner_counts": "1",
-    "density": "kg/m^3", "shell_radius": "m", "mill_length": "m", "gravity": "m/s^2",
+    "liner_vertices": "m", "liner_counts": "1",
 }
 """Unit of every known series/frame/model dataset. Add a name here before writing it."""
 
-GLOBAL_SERIES = frozenset({"time", "step", "wall_time", "dt"})
+GLOBAL_SERIES = frozenset({"time"})
 """Series shared by all worlds: stored (S,), not (S, n_worlds)."""
 
 FRAME_NAMES = ("time", "liner_angle", "positions", "velocities", "spins")
