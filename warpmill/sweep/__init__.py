@@ -32,7 +32,7 @@ reported in the index with status "failed" and their error; the other runs go on
 **Batching.** Small mills (at most ``SMALL_MILL_BALLS`` balls) that can share an engine
 -- the same ``warpmill.plan.SHARED`` fields (dimension, precision, integrator, gravity,
 event recording, device, threads, settling time, sample and frame intervals) and
-``Scene.time_step()`` -- and that run the same number of steps (``run_steps``, from
+``Scene.time_step()`` -- and that run the same number of steps (``batch_key``, from
 ``warpmill.plan``: a batch steps every world as long as its longest one, so mixing lengths
 would only waste steps and add samples past a world's end) are run as one batch of
 worlds in the engine (``warpmill.run.run(list_of_scenes)``), at most ``batch`` worlds
@@ -68,23 +68,17 @@ the cluster's workers offer it.  An explicit ``cuda:N`` in the scene is kept.
 **Modules.** ``common`` (constants, SweepError), ``grid`` (grid parsing, expansion,
 sweep files, run ids), ``files`` (run files, index.csv, the lock, listings), ``worker``
 (the worker task: ``run_batch``, ``WorldSplitter``, ``pick_device``) and ``execute``
-(batching, retries, ``run_sweep`` on Dask).  Everything is re-exported here.
+(batching, retries, ``run_sweep`` on Dask).  The public names (``__all__``) are re-exported here.
 """
 
-# Re-exports: the public API, and the former single module's helpers, under their old names.
-from .common import (DEVICE_ENV, FAIL_ENV, FAKE_GPUS_ENV, INDEX_COLUMNS, MAX_POINTS,  # noqa: F401
-                     RESULT_COLUMNS, ROUTES, SMALL_MILL_BALLS, SweepError)
-from .execute import (_execute, _fail_rules, _injected, batch_key, plan_batches, run_steps,  # noqa: F401
-                      run_sweep)
-from .files import (SweepResult, _base_row, _cell, _file_state, _fill_result, _lock, _pid_alive,  # noqa: F401
-                    _Point, format_grid, format_summary, is_complete, prepare, read_index, write_index)
-from .grid import (_as_number, _axis_values, _base_scene, _flatten, _grid_keys, _override, _rule,  # noqa: F401
-                   _split_top, _sweep_from_dict, canonical_toml, expand_grid, is_sweep_file, load_sweep_file,
-                   parse_grid_arg, parse_range, parse_values, run_id)
-from .worker import (WorldSplitter, _cuda_count, _error_text, _failed, _run_worlds,  # noqa: F401
-                     _world_summary, _worker_name, local_gpu_count, pick_device, run_batch)
+from ..plan import batch_key
+from .common import FAIL_ENV, FAKE_GPUS_ENV, INDEX_COLUMNS, ROUTES, SMALL_MILL_BALLS, SweepError
+from .execute import plan_batches, run_sweep
+from .files import SweepResult, format_grid, format_summary, is_complete, prepare, read_index, write_index
+from .grid import expand_grid, is_sweep_file, load_sweep_file, parse_grid_arg, parse_values, run_id
+from .worker import WorldSplitter, pick_device, run_batch
 
 __all__ = ["expand_grid", "run_sweep", "run_id", "parse_grid_arg", "parse_values", "load_sweep_file",
            "is_sweep_file", "plan_batches", "batch_key", "pick_device", "run_batch", "WorldSplitter",
            "write_index", "read_index", "format_grid", "format_summary", "SweepResult", "SweepError",
-           "INDEX_COLUMNS", "SMALL_MILL_BALLS"]
+           "INDEX_COLUMNS", "SMALL_MILL_BALLS", "prepare", "is_complete", "ROUTES", "FAIL_ENV", "FAKE_GPUS_ENV"]

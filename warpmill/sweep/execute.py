@@ -12,29 +12,16 @@ import uuid
 
 import numpy as np
 
-from ..plan import batch_key as plan_batch_key
-from ..plan import plan as make_plan
-from ..scene import Scene, SceneError
+from ..plan import batch_key
+from ..scene import SceneError
 from ..scene_rules import get_field, parse_value
 from .common import FAIL_ENV, SMALL_MILL_BALLS, SweepError
 from .files import SweepResult, _base_row, _file_state, _fill_result, _lock, prepare, write_index
 from .grid import _grid_keys, _rule
 from .worker import _error_text, local_gpu_count, run_batch
 
+
 # ----------------------------------------------------------------------------- planning
-def run_steps(scene: Scene) -> int:
-    """Time steps of a run (settling + turning), as ``warpmill.run.run`` steps it (``warpmill.plan``)."""
-    return make_plan(scene).total_steps
-
-
-def batch_key(scene: Scene):
-    """Scenes with equal keys can run as one batch of worlds (``warpmill.plan.batch_key``): the same
-    ``warpmill.plan.SHARED`` fields (dimension, precision, integrator, gravity, events, device,
-    threads, settling time, sample and frame intervals), time step and number of steps (so no
-    world is stepped past its own end)."""
-    return plan_batch_key(scene)
-
-
 def plan_batches(items, batch: int = 16, n_workers: int = 1) -> list[list]:
     """Group items (objects with .scene and .n_balls) into batches: small mills with equal
     ``batch_key``, at most ``batch`` per batch, in near-equal chunks; batches are split
