@@ -26,7 +26,7 @@ on a shared machine it is not inflated by other work, and a case runs on one cor
 A step above t_c/10 needs ``time.force_dt``; a case that blows up (a guard trips, the state
 goes non-finite, an impact gains energy) is recorded with status "unstable" and its message.
 See docs/accuracy.md for the measured report and the choice of the defaults; the mill statistics,
-JSON, Markdown tables and plot are in ``warpmill.accuracy_report`` (re-exported here).
+JSON, Markdown tables and plot are in ``warpmill.accuracy_report``.
 """
 
 from __future__ import annotations
@@ -40,9 +40,8 @@ import time
 import numpy as np
 
 from . import guards, physics
-from .accuracy_report import (MD_COLUMNS, MILL_VALUES, STYLE, TINY, TITLES, _cell, _f,  # noqa: F401
-                              _mean, _per_revolution, _row, _wrap, aggregate_mill, energy_closure, machine_info,
-                              markdown, mill_errors, plot, pooled_noise, to_json)
+from .accuracy_report import (_per_revolution, _row, aggregate_mill, energy_closure, machine_info, markdown,
+                              mill_errors, plot, pooled_noise, to_json)
 from .engine import Simulation
 from .model import build_model
 from .scene import default_scene
