@@ -19,7 +19,7 @@ from .types import make_types
 
 
 @functools.cache
-def make_ball_ball(feat: Features, predict):
+def make_ball_ball(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
@@ -45,7 +45,8 @@ def make_ball_ball(feat: Features, predict):
         t_now: wp.float64,
         acc: Accum,
     ) -> Accum:
-        """Ball i's contacts with the balls of its list row (``vi``, ``wi``: its contact velocities)."""
+        """Ball i's contacts with the balls of its list row (``vi``, ``wi``: its contact
+        velocities; a partner's are ``state_in.vc``, ``state_in.wc``)."""
         half = float_t(0.5)
         zero = float_t(0.0)
         dt = model.dt
@@ -62,8 +63,8 @@ def make_ball_ball(feat: Features, predict):
                 overlap = rsum - dist
                 arm_i = -n * (ri - half * overlap)
                 arm_j = n * (rj - half * overlap)
-                vj = predict(state_in.v[j], state_in.f[j], model.inv_mass[j], dt)
-                wj = predict(state_in.w[j], state_in.t[j], model.inv_inertia[j], dt)
+                vj = state_in.vc[j]
+                wj = state_in.wc[j]
                 v_rel = vi + wp.cross(wi, arm_i) - (vj + wp.cross(wj, arm_j))
                 mj = model.mass[j]
                 m_eff = mi * mj / (mi + mj)

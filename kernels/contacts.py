@@ -9,8 +9,8 @@ over ball ranges (two CPU threads) without changing the result.
 - this module: the accumulator both add into, the periodic image, and
   ``make_contact_funcs`` that puts them together for the step kernel.
 
-The integrator's velocity prediction is passed in (``predict``): the contacts
-evaluate the law at the velocities the integrator says, without knowing it.
+The law is evaluated at the contact velocities of the State (``vc``, ``wc``), which
+the integrator wrote at the end of the last step: the contacts need not know it.
 """
 
 
@@ -98,12 +98,11 @@ def make_common(feat: Features):
 
 
 @functools.cache
-def make_contact_funcs(feat: Features, predict) -> ContactFuncs:
-    """The contact functions of the step kernel; ``predict(v, f_prev, inv, dt)``: the
-    integrator's velocity at which the law is evaluated."""
+def make_contact_funcs(feat: Features) -> ContactFuncs:
+    """The contact functions of the step kernel."""
     from .ball_ball import make_ball_ball
     from .walls import make_ball_liner
 
     Accum, new_accum, add, min_image, contact_law = make_common(feat)
-    return ContactFuncs(Accum, new_accum, add, min_image, contact_law, make_ball_ball(feat, predict),
+    return ContactFuncs(Accum, new_accum, add, min_image, contact_law, make_ball_ball(feat),
                         make_ball_liner(feat))

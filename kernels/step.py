@@ -23,7 +23,7 @@ from .types import make_types
 def make_step_kernel(feat: Features):
     float_t = feat.float_t
     integrate, predict = make_integrator(feat)
-    f = make_contact_funcs(feat, predict)
+    f = make_contact_funcs(feat)
 
     T = make_types(feat)
 
@@ -58,9 +58,9 @@ def make_step_kernel(feat: Features):
         t_now = wp.float64(dt) * wp.float64(step_index)
         omega = float_t(omega64)
 
-        # contact velocities: on-step prediction (verlet) or the stored ones
-        vc = predict(vi, state_in.f[i], model.inv_mass[i], dt)
-        wc = predict(wi, state_in.t[i], model.inv_inertia[i], dt)
+        # contact velocities: the integrator's prediction, written by the last step
+        vc = state_in.vc[i]
+        wc = state_in.wc[i]
         acc = f.new_accum(model.gravity * mi)
         acc = f.ball_ball(i, w, xi, vc, wc, ri, mi, period, model.material[w * 2 + PAIR_BALL_BALL], model, state_in,
                           nlist, acc_out, flag_slot, t_now, acc)
@@ -75,6 +75,8 @@ def make_step_kernel(feat: Features):
         state_out.w[i] = w_new
         state_out.f[i] = acc.force
         state_out.t[i] = acc.torque
+        state_out.vc[i] = predict(v_new, acc.force, model.inv_mass[i], dt)
+        state_out.wc[i] = predict(w_new, acc.torque, model.inv_inertia[i], dt)
         acc_out.elastic[i] = acc.energy
         acc_out.torque[i] = acc_out.torque[i] + wp.float64(acc.liner_torque) * wp.float64(dt)
         acc_out.diss_n[i] = acc_out.diss_n[i] + wp.float64(acc.diss_n)

@@ -101,6 +101,12 @@ def make_types(feat: Features) -> Types:
         """Total force of the step that made this state [N], (n,): contacts and gravity."""
         t: wp.array(dtype=vec3)
         """Contact torque of that step [N m], (n,)."""
+        vc: wp.array(dtype=vec3)
+        """Velocity at which the next step evaluates the contact law [m/s], (n,): the
+        integrator's prediction (verlet: v + f dt / 2m; symplectic Euler: v), written by the
+        step that made this state, so a partner's is read, not recomputed, per pair."""
+        wc: wp.array(dtype=vec3)
+        """Spin at which the next step evaluates the contact law [rad/s], (n,)."""
 
     @wp.struct
     class NeighborList:

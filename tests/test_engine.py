@@ -179,8 +179,8 @@ def test_liner_slot_overflow_grows_and_keeps_contacts():
     other spring agrees.  Then every ball pressed against the shell and a lifter face at once
     keeps both in its slots, and the slots hold nothing else."""
     s = scene("2d")
-    a = Simulation(s, threads=1, liner_slots=1)
-    b = Simulation(s, threads=1, liner_slots=4)
+    a = Simulation(s, threads=1, liner_slots=1, lazy_flags=False)  # flags looked at after every step
+    b = Simulation(s, threads=1, liner_slots=4, lazy_flags=False)
     for sim in (a, b):
         sim.set_omega(s.omega())
     for _ in range(20000):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 
@@ -110,6 +111,9 @@ class Simulation:
             threads = 2 if (n >= TWO_THREAD_MIN_BALLS and (os.cpu_count() or 1) >= 2) else 1
         self.threads = int(threads)
         self._pool = ThreadPoolExecutor(1) if self.threads == 2 else None
+        self.split_at = n // 2
+        """First ball of the second thread's range (moved to halve the work at each rebuild)."""
+        self._half_times = np.zeros(2)
         self.dt = m.dt
         self.step_index = 0
 
@@ -258,8 +262,8 @@ class Simulation:
         while steps < max_steps:
             self.step(10)
             steps += 10
-            self.state.v.assign(zero)
-            self.state.w.assign(zero)
+            for a in (self.state.v, self.state.w, self.state.vc, self.state.wc):
+                a.assign(zero)
             if steps % 200 == 0 and self.max_overlap() < target:
                 break
         self.take_accumulators()
@@ -355,22 +359,51 @@ class Simulation:
         return out
 
     # ------------------------------------------------------------------ launches
-    def _split(self, fn, kernel):
+    def _split(self, fn, kernel, timed: bool = False):
         """Run fn(offset, count, slot) over all balls, on one or two threads; ``kernel``:
-        the Warp kernel fn launches (its first call in the process runs on one thread)."""
+        the Warp kernel fn launches (its first call in the process runs on one thread).
+        Two threads split the balls at ``split_at``; ``timed``: the two halves' times feed
+        the balance (``_balance_split``)."""
         n = self.model.n_balls
         if self.threads == 2 and n >= 2 and id(kernel) not in _CALLED_ONCE:
-            half = n // 2
+            half = self.split_at
             fn(0, half, 0)
             fn(half, n - half, 1)
             _CALLED_ONCE.add(id(kernel))
         elif self.threads == 2 and n >= 2:
-            half = n // 2
-            fut = self._pool.submit(fn, half, n - half, 1)
-            fn(0, half, 0)
-            fut.result()
+            half = self.split_at
+            if timed:
+                def worker():
+                    t = time.perf_counter()
+                    fn(half, n - half, 1)
+                    return time.perf_counter() - t
+
+                fut = self._pool.submit(worker)
+                t0 = time.perf_counter()
+                fn(0, half, 0)
+                self._half_times += (time.perf_counter() - t0, fut.result())
+            else:
+                fut = self._pool.submit(fn, half, n - half, 1)
+                fn(0, half, 0)
+                fut.result()
         else:
             fn(0, n, 0)
+
+    def _balance_split(self):
+        """Move the two threads' split so that both take as long (from the halves' times
+        since the last rebuild, each half's cost spread evenly over its balls).  The work of
+        a ball is mostly its touching contacts, and a settled charge is dense at the bottom,
+        where the fill put the first balls: an even split by count gave one thread 60 % of
+        the step.  Results do not depend on the split (gather-only kernels)."""
+        n = self.model.n_balls
+        t_a, t_b = self._half_times
+        if self.threads != 2 or n < 2 or t_a <= 0 or t_b <= 0:
+            return
+        half = self.split_at
+        goal = 0.5 * (t_a + t_b)
+        at = goal / (t_a / half) if t_a > goal else half + (goal - t_a) / (t_b / (n - half))
+        self.split_at = int(min(max(round(at), 1), n - 1))
+        self._half_times = np.zeros(2)
 
     def build_neighbors(self):
         """Rebuild the Verlet list from the current positions, carrying histories."""
@@ -402,6 +435,7 @@ class Simulation:
             self._split(launch, kernel)
             max_count = int(new.count.numpy().max()) if m.n_balls else 0
             if max_count <= self.nbr_cap:
+                self._balance_split()
                 break
             # overflow: grow both lists (the old keeps its rows), then build again
             self._grow_neighbors(max_count + 4)
@@ -429,13 +463,17 @@ class Simulation:
     def _step_launch(self, lst: int, off: int, cnt: int, slot: int):
         """A recorded launch of the step kernel from the current State to the other, with
         list ``lst``; recorded once, replayed with a new step index (cheap on the CPU)."""
-        key = (id(self.state), lst, off, cnt, slot)
-        cmd = self._launches.get(key)
-        if cmd is None:
+        key = (id(self.state), lst, slot)
+        rec = self._launches.get(key)
+        if rec is None:
             cmd = wp.launch(self.k_step, dim=cnt, device=self.device, record_cmd=True, inputs=self._step_inputs(
                 lst, off, slot, self.state, self.state_next))
-            self._launches[key] = cmd
-        cmd.launch()
+            rec = self._launches[key] = [cmd, off, cnt]
+        elif rec[1:] != [off, cnt]:  # the two threads' split moved
+            rec[0].set_dim(cnt)
+            rec[0].set_param_at_index(0, off)
+            rec[1:] = [off, cnt]
+        rec[0].launch()
         self.launch_counts["step"] += 1
 
     def _step_inputs(self, lst, off, slot, s_in, s_out):
@@ -503,7 +541,7 @@ class Simulation:
                 lst = self.nlist
                 if cpu:
                     self._clock_np[0] = self.step_index
-                self._split(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step)
+                self._split(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step, timed=True)
                 if not cpu:
                     wp.launch(tick, dim=1, device=self.device, inputs=[self.clock])
                     self.launch_counts["tick"] += 1

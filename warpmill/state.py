@@ -48,6 +48,8 @@ def new_state(T: Types, vec3, x, v, w, device):
     s.w = wp.array(np.ascontiguousarray(w), dtype=vec3, device=device)
     s.f = wp.zeros(n, dtype=vec3, device=device)
     s.t = wp.zeros(n, dtype=vec3, device=device)
+    s.vc = wp.clone(s.v)  # no force yet: the contact velocity is the velocity
+    s.wc = wp.clone(s.w)
     return s
 
 
