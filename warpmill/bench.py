@@ -179,6 +179,7 @@ def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: i
     if not np.all(np.isfinite(x)):
         raise RuntimeError(f"benchmark case went non-finite: {scenes[0].to_dict()}")
     n = sim.model.n_balls
+    memory = sim.memory_bytes()
     sim.close()
     step_s = total - timers["neighbor_build"]
     return {"balls": n, "worlds": len(scenes), "threads": sim.threads, "steps": steps, "seconds": total,
@@ -187,7 +188,8 @@ def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: i
             "phases_us_per_step": {"step_kernel_and_host": 1e6 * step_s / steps,
                                    "neighbor_build": 1e6 * timers["neighbor_build"] / steps,
                                    "probe_sample_us_each": 1e6 * sample_s},
-            "kernel": sim.features.label(), "dt_s": sim.dt}
+            "kernel": sim.features.label(), "dt_s": sim.dt, "graphs": sim.graphs,
+            "bytes_per_ball": memory["per_ball"], "memory_bytes": memory}
 
 
 def machine() -> dict:
@@ -226,7 +228,8 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
             rows.append(r)
             log(f"  threads={r['threads']} balls={r['balls']:8d} {r['particle_steps_per_s']:.3e} particle-steps/s "
                 f"{r['us_per_step']:9.1f} us/step {r['ns_per_ball_step']:7.1f} ns/ball-step "
-                f"(rebuild {r['phases_us_per_step']['neighbor_build']:.1f} us/step, {r['rebuilds']} rebuilds)")
+                f"(rebuild {r['phases_us_per_step']['neighbor_build']:.1f} us/step, {r['rebuilds']} rebuilds, "
+                f"{r['bytes_per_ball']:.0f} B/ball)")
     feats = []
     if features and (not groups or "features" in groups):
         base = None

@@ -281,6 +281,20 @@ class Simulation:
         """Simulated time [s]: steps done times dt."""
         return self.step_index * self.dt
 
+    def memory_bytes(self) -> dict:
+        """Device memory held by the simulation's arrays [bytes], by part, with ``total`` and
+        ``per_ball`` (the hash grid's cell tables included)."""
+        def size(struct):
+            return sum(a.capacity for a in vars(struct).values() if isinstance(a, wp.array))
+
+        parts = {"model": size(self.dmodel), "states": size(self.state) + size(self.state_next),
+                 "neighbor_lists": sum(size(lst) for lst in self.lists), "liner_slots": size(self.walls),
+                 "accumulators": size(self.acc),
+                 "hash_grid": self.grid_pts.capacity + 8 * int(np.prod(self.model.grid_dims)) + 8 * self.model.n_balls}
+        parts["total"] = sum(parts.values())
+        parts["per_ball"] = parts["total"] / max(1, self.model.n_balls)
+        return parts
+
     def kernel_report(self) -> dict:
         """The kernels this simulation built, with the features they were built for,
         and how often each was launched."""
