@@ -181,7 +181,6 @@ class LiveSource:
         self._cmds: queue.Queue = queue.Queue()
         self._stop = threading.Event()
         self._lock = threading.Lock()
-        self._new_frame = threading.Condition(self._lock)
         self._latest: Frame | None = None
         self._threads: list[threading.Thread] = []
         self.error: BaseException | None = None
@@ -298,8 +297,6 @@ class LiveSource:
                 self._advance()
         except BaseException as e:  # shown by the viewer; the thread ends
             self.error = e
-            with self._lock:
-                self._new_frame.notify_all()
             raise
 
     def _advance(self):
@@ -360,7 +357,6 @@ class LiveSource:
             self._latest = frame
             self._published += 1
             self._t_publish = now
-            self._new_frame.notify_all()
 
     def _overlay_loop(self):
         while not self._stop.wait(self.overlay_interval):
@@ -382,16 +378,6 @@ class LiveSource:
     def latest(self) -> Frame | None:
         with self._lock:
             return self._latest
-
-    def wait_frame(self, after: int = -1, timeout: float = 10.0) -> Frame | None:
-        """The first frame with index > ``after`` (None on timeout or when the thread failed)."""
-        deadline = time.monotonic() + timeout
-        with self._lock:
-            while (self._latest is None or self._latest.index <= after) and self.error is None:
-                left = deadline - time.monotonic()
-                if left <= 0 or not self._new_frame.wait(left):
-                    break
-            return self._latest if self._latest is not None and self._latest.index > after else None
 
     def power_history(self, max_points: int = 400) -> tuple[np.ndarray, ...]:
         """(time, P_torque, P_balance, P_dissipation) [s, W], block means down to ``max_points``."""

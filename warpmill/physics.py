@@ -21,11 +21,6 @@ def damping_ratio(e: float) -> float:
     return -le / math.sqrt(math.pi**2 + le * le)
 
 
-def normal_damping(e: float, k_n: float, m_eff: float) -> float:
-    """c_n = 2 zeta sqrt(m* k_n) [N s/m]."""
-    return 2.0 * damping_ratio(e) * math.sqrt(m_eff * k_n)
-
-
 def contact_time(k_n: float, m_eff: float, e: float) -> float:
     """Duration of a head-on contact of the linear law, t_c = pi / (omega_n sqrt(1 - zeta^2)) [s]."""
     zeta = damping_ratio(e)
