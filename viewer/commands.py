@@ -11,8 +11,9 @@ registers them).
     reference mill without one; ``--save-run`` keeps its run file): H.264 MP4, GIF, or numbered
     PNG frames (a .png name or a directory).
 
-Exit status: 0 done; 2 user error (bad option, scene or file; output exists without
---overwrite); 130 interrupted (render: the frames written so far stay in the output).
+Exit status: 0 done; 2 user error (``warpmill.cli_common.UserError`` or a SceneError: bad
+option, scene or file; output exists without --overwrite); 130 interrupted (render: the frames
+written so far stay in the output).
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ import argparse
 import os
 import sys
 import tempfile
+
+from warpmill.cli_common import UserError, check_device, load_scene, quiet_warp
 
 RUN_EXTENSIONS = (".h5", ".hdf5")
 
@@ -77,29 +80,6 @@ def add_parsers(sub) -> None:
     r.set_defaults(func=cmd_render)
 
 
-class CommandError(Exception):
-    """A user error of ``view`` / ``render``; warpmill/cli.py reports it as its UserError (exit 2)."""
-
-
-def _user_error(msg: str) -> CommandError:
-    return CommandError(msg)
-
-
-def _scene(path, sets, device):
-    import json
-
-    from warpmill.scene import Scene, default_scene
-
-    if path and os.path.isdir(path):
-        raise _user_error(f"{path}: is a directory, not a scene file")
-    scene = Scene.from_toml(path) if path else default_scene()
-    if sets:
-        scene = scene.with_overrides(sets)
-    if device:
-        scene = scene.with_overrides([f"run.device={json.dumps(device)}"])
-    return scene.validate()
-
-
 def _is_run_file(path) -> bool:
     return bool(path) and os.path.splitext(str(path))[1].lower() in RUN_EXTENSIONS
 
@@ -108,31 +88,29 @@ def _open_run(path):
     from .frames import FileSource
 
     if not os.path.isfile(path):
-        raise _user_error(f"{path}: run file not found")
+        raise UserError(f"{path}: run file not found")
     try:
         return FileSource(path)
     except (OSError, KeyError, ValueError) as e:
-        raise _user_error(f"{path}: cannot read it as a warpmill run file: {e}") from None
+        raise UserError(f"{path}: cannot read it as a warpmill run file: {e}") from None
 
 
 # ---------------------------------------------------------------------------- view
 def cmd_view(args) -> int:
-    from warpmill.cli import _check_device, _quiet_warp
-
     if not 0 <= args.port <= 65535:
-        raise _user_error(f"--port {args.port}: must be in 0..65535")
+        raise UserError(f"--port {args.port}: must be in 0..65535")
     if not args.rate > 0:
-        raise _user_error(f"--rate {args.rate}: must be > 0")
-    _quiet_warp()
+        raise UserError(f"--rate {args.rate}: must be > 0")
+    quiet_warp()
     if _is_run_file(args.input):
         if args.set:
-            raise _user_error("--set: a run file is played back as recorded; --set is for scenes")
+            raise UserError("--set: a run file is played back as recorded; --set is for scenes")
         from .playback import Player
 
         source = Player(_open_run(args.input))
     else:
-        scene = _scene(args.input, args.set, args.device)
-        _check_device(scene)
+        scene = load_scene(args.input, args.set, args.device)
+        check_device(scene)
         from .frames import LiveSource
 
         source = LiveSource(scene, publish_rate=args.rate)
@@ -167,9 +145,9 @@ def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise _user_error(f"--size {text}: give WIDTHxHEIGHT in pixels, e.g. 1280x720") from None
+        raise UserError(f"--size {text}: give WIDTHxHEIGHT in pixels, e.g. 1280x720") from None
     if not (64 <= w <= 8192 and 64 <= h <= 8192):
-        raise _user_error(f"--size {text}: width and height must be in 64..8192")
+        raise UserError(f"--size {text}: width and height must be in 64..8192")
     return w, h
 
 
@@ -180,24 +158,24 @@ def cmd_render(args) -> int:
     try:
         kind = video_kind(args.out)
     except ValueError as e:
-        raise _user_error(str(e)) from None
+        raise UserError(str(e)) from None
     if kind == "mp4" and (width % 2 or height % 2):
-        raise _user_error(f"--size {args.size}: an MP4 (H.264) needs an even width and height")
+        raise UserError(f"--size {args.size}: an MP4 (H.264) needs an even width and height")
     if args.fps is not None and not 0 < args.fps <= 240:
-        raise _user_error(f"--fps {args.fps}: must be in (0, 240]")
+        raise UserError(f"--fps {args.fps}: must be in (0, 240]")
     if not args.speed > 0:
-        raise _user_error(f"--speed {args.speed}: must be > 0")
+        raise UserError(f"--speed {args.speed}: must be > 0")
     if kind != "png" and os.path.exists(args.out) and not args.overwrite:
-        raise _user_error(f"-o {args.out}: file exists; refusing to overwrite it (add --overwrite to replace it)")
+        raise UserError(f"-o {args.out}: file exists; refusing to overwrite it (add --overwrite to replace it)")
     parent = os.path.dirname(os.path.abspath(args.out.rstrip(os.sep) if kind == "png" else args.out))
     if kind != "png" and not os.path.isdir(parent):
-        raise _user_error(f"-o {args.out}: directory {parent} does not exist")
+        raise UserError(f"-o {args.out}: directory {parent} does not exist")
     if args.scene is None and not args.input:
-        raise _user_error("give a run file to render, or --scene [scene.toml] to simulate one first")
+        raise UserError("give a run file to render, or --scene [scene.toml] to simulate one first")
     if args.scene is not None and args.input:
-        raise _user_error("give either a run file or --scene, not both")
+        raise UserError("give either a run file or --scene, not both")
     if args.scene is None and (args.set or args.save_run or args.device):
-        raise _user_error("--set, --device and --save-run go with --scene")
+        raise UserError("--set, --device and --save-run go with --scene")
     tmp = None
     run_path = args.input
     if args.scene is not None:
@@ -207,14 +185,9 @@ def cmd_render(args) -> int:
         if run_path is None:
             tmp = tempfile.TemporaryDirectory(prefix="warpmill-render-")
             run_path = os.path.join(tmp.name, "run.h5")
-        try:
-            rc = cmd_run(argparse.Namespace(scene=args.scene or None, set=args.set, out=run_path,
-                                            overwrite=args.overwrite or run_path != args.save_run, json=False,
-                                            device=args.device, no_progress=args.no_progress))
-        except Exception as e:  # warpmill.cli.UserError, also when cli runs as __main__ (another class)
-            if type(e).__name__ == "UserError":
-                raise _user_error(str(e)) from None
-            raise
+        rc = cmd_run(argparse.Namespace(scene=args.scene or None, set=args.set, out=run_path,
+                                        overwrite=args.overwrite or run_path != args.save_run, json=False,
+                                        device=args.device, no_progress=args.no_progress))
         if rc != 0:
             return rc
     try:
@@ -239,7 +212,7 @@ def cmd_render(args) -> int:
                              start=args.start, end=args.end, colouring=args.colour, pdp=args.pdp,
                              overlays=not args.no_overlays, view=args.view, progress=progress)
         except ValueError as e:
-            raise _user_error(str(e)) from None
+            raise UserError(str(e)) from None
         except KeyboardInterrupt:
             print(f"\nwarpmill render: interrupted; {args.out} holds the frames written so far", file=sys.stderr)
             return 130

@@ -40,7 +40,7 @@ import numpy as np
 
 from .guards import InstabilityError
 from .io import json_safe
-from .scene import Scene, SceneError, default_scene
+from .cli_common import SceneError, UserError, check_device, load_scene, print_error, quiet_warp, refuse_directory
 
 ROUTES = (("power_torque", "torque route"), ("power_balance", "balance route"),
           ("power_dissipation", "dissipation route"))
@@ -56,30 +56,6 @@ SUMMARY_KEYS = (
 """The keys of the JSON summary, as documented above (tests check both agree)."""
 
 
-class UserError(Exception):
-    """A mistake of the user's (not a bug): reported in one line, exit status 2."""
-
-
-def _quiet_warp():
-    """Initialise Warp without its greeting on stdout or its CUDA-driver warning on stderr
-    (``warpmill.device.init_warp``)."""
-    from .device import init_warp
-
-    init_warp()
-
-
-def _load_scene(args) -> Scene:
-    if args.scene and os.path.isdir(args.scene):
-        raise UserError(f"{args.scene}: is a directory, not a scene file")
-    scene = Scene.from_toml(args.scene) if args.scene else default_scene()
-    if args.set:
-        scene = scene.with_overrides(args.set)
-    if args.device:
-        scene = scene.with_overrides([f"run.device={json.dumps(args.device)}"])
-    scene.validate()
-    return scene
-
-
 def _check_out(args) -> None:
     out = args.out
     if not out:
@@ -93,15 +69,6 @@ def _check_out(args) -> None:
         raise UserError(f"--out {out}: file exists; refusing to overwrite it (add --overwrite to replace it)")
     if not os.access(parent, os.W_OK) or (os.path.exists(out) and not os.access(out, os.W_OK)):
         raise UserError(f"--out {out}: not writable")
-
-
-def _check_device(scene: Scene) -> None:
-    from .device import DeviceError, require_device
-
-    try:
-        require_device(scene.run.device)
-    except DeviceError as e:
-        raise UserError(str(e)) from None
 
 
 def summary_json(summary: dict) -> str:
@@ -199,13 +166,13 @@ def _paraview_beside(args, check: bool = False) -> str | None:
 
 
 def cmd_run(args) -> int:
-    scene = _load_scene(args)
+    scene = load_scene(args.scene, args.set, args.device)
     _check_out(args)
     if args.out:
         _paraview_beside(args, check=True)
-    _quiet_warp()
+    quiet_warp()
     with _stdout_to_stderr(args.json):
-        _check_device(scene)
+        check_device(scene)
         from .engine import Simulation
         from .run import SERIES, run
 
@@ -299,19 +266,14 @@ def cmd_sweep(args) -> int:
     (finished runs are kept; run the same command again to resume)."""
     from . import sweep
 
-    base, grid, opts = None, {}, {}
+    base, grid, opts, scene_file = None, {}, {}, None
     if args.file:
-        if os.path.isdir(args.file):
-            raise UserError(f"{args.file}: is a directory, not a scene or sweep file")
+        refuse_directory(args.file, "a scene or sweep file")
         if sweep.is_sweep_file(args.file):
             base, grid, opts = sweep.load_sweep_file(args.file)
         else:
-            base = Scene.from_toml(args.file)
-    base = base or default_scene()
-    if args.set:
-        base = base.with_overrides(args.set)
-    if args.device:
-        base = base.with_overrides([f"run.device={json.dumps(args.device)}"])
+            scene_file = args.file
+    base = load_scene(scene_file, args.set, args.device, base=base)
     for item in args.grid:
         key, values = sweep.parse_grid_arg(item)
         grid[key] = values
@@ -374,34 +336,6 @@ def _add_sweep_parser(sub) -> None:
     s.set_defaults(func=cmd_sweep)
 
 
-def cmd_view(args) -> int:
-    """``warpmill view``: the live browser viewer or a run's playback (warpmill/viewer/commands.py)."""
-    from .viewer.commands import CommandError, cmd_view as view
-
-    try:
-        return view(args)
-    except CommandError as e:
-        raise UserError(str(e)) from None
-
-
-def cmd_render(args) -> int:
-    """``warpmill render``: a headless video of a run (warpmill/viewer/commands.py)."""
-    from .viewer.commands import CommandError, cmd_render as render
-
-    try:
-        return render(args)
-    except CommandError as e:
-        raise UserError(str(e)) from None
-
-
-def _add_view_render_parsers(sub) -> None:
-    from .viewer.commands import add_parsers
-
-    add_parsers(sub)
-    sub.choices["view"].set_defaults(func=cmd_view)
-    sub.choices["render"].set_defaults(func=cmd_render)
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="warpmill", description="DEM engine for tumbling ball mills")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -419,7 +353,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
     _add_sweep_parser(sub)
-    _add_view_render_parsers(sub)
+    from .viewer.commands import add_parsers as add_view_render_parsers  # warpmill/viewer/commands.py
+
+    add_view_render_parsers(sub)
     _add_export_parser(sub)
     from .cli_tools import add_accuracy_parser, add_bench_parser, add_report_parser
 
@@ -437,11 +373,10 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command in _WARP_COMMANDS:
-            _quiet_warp()
+            quiet_warp()
         return args.func(args)
     except (SceneError, UserError) as e:
-        print(f"warpmill: error: {e}", file=sys.stderr)
-        return 2
+        return print_error(e)
     except KeyboardInterrupt:
         print("warpmill: interrupted", file=sys.stderr)
         return 130

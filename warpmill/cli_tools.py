@@ -1,9 +1,13 @@
-"""``warpmill bench``: kernel speed on this machine (see warpmill/bench.py)."""
+"""``warpmill bench``, ``warpmill accuracy`` and ``warpmill report`` (parsers and bodies;
+warpmill/cli.py registers them): kernel speed on this machine (warpmill/bench.py), error against
+run time (warpmill/accuracy.py) and the study's figures (warpmill/report)."""
 
 from __future__ import annotations
 
 import json
 import sys
+
+from .cli_common import SceneError, print_error
 
 
 def add_bench_parser(sub) -> None:
@@ -29,8 +33,7 @@ def cmd_bench(args) -> int:
     from .bench import plot_bench, run_bench
 
     if args.steps < 10:
-        print("warpmill: error: --steps must be >= 10", file=sys.stderr)
-        return 2
+        return print_error("--steps must be >= 10")
     res = run_bench(args.device, args.steps, args.big, groups=args.groups, threads=args.threads,
                     log=lambda s: print(s, flush=True))
     res["command"] = " ".join(shlex.quote(a) for a in sys.argv)
@@ -109,11 +112,9 @@ def cmd_accuracy(args) -> int:
     from .accuracy import command_line, run_accuracy
 
     if args.seeds is not None and args.seeds < 1:
-        print("warpmill: error: --seeds must be >= 1", file=sys.stderr)
-        return 2
+        return print_error("--seeds must be >= 1")
     if args.reference_steps is not None and not args.reference_steps >= 10:
-        print("warpmill: error: --reference-steps must be >= 10", file=sys.stderr)
-        return 2
+        return print_error("--reference-steps must be >= 10")
     rep = run_accuracy(args.out, quick=args.quick, steps=args.steps_per_contact, precisions=args.precisions,
                        integrators=args.integrators, mill=args.mill, seeds=args.seeds,
                        reference_steps=args.reference_steps, clock=args.clock, command=command_line(),
@@ -160,11 +161,6 @@ def cmd_report(args) -> int:
     import os
 
     from .report import ReportError, make_report, run_study
-    from .scene import SceneError
-
-    def err(msg):
-        print(f"warpmill: error: {msg}", file=sys.stderr)
-        return 2
 
     def log(s):
         print(s, file=sys.stderr, flush=True)
@@ -172,14 +168,14 @@ def cmd_report(args) -> int:
     study_only = [n for n, v in (("--quick", args.quick), ("--seeds", args.seeds), ("--workers", args.workers),
                                  ("--device", args.device), ("--scheduler", args.scheduler)) if v]
     if not args.run_study and study_only:
-        return err(f"{', '.join(study_only)}: only with --run-study")
+        return print_error(f"{', '.join(study_only)}: only with --run-study")
     if not args.run_study and not args.sweep_dir:
-        return err("give a sweep folder (SWEEP_DIR), or --run-study to run the reference study")
+        return print_error("give a sweep folder (SWEEP_DIR), or --run-study to run the reference study")
     for name, v in (("--seeds", args.seeds), ("--workers", args.workers), ("--jobs", args.jobs)):
         if v is not None and v < 1:
-            return err(f"{name} {v}: must be an integer >= 1")
+            return print_error(f"{name} {v}: must be an integer >= 1")
     if os.path.exists(args.out) and not os.path.isdir(args.out):
-        return err(f"--out {args.out}: exists and is not a folder")
+        return print_error(f"--out {args.out}: exists and is not a folder")
     try:
         if args.run_study:
             from .sweep import SweepError
@@ -189,11 +185,11 @@ def cmd_report(args) -> int:
                                 device=args.device, seeds=args.seeds, scheduler=args.scheduler,
                                 progress=not args.no_progress, log=log)
             except SweepError as e:
-                return err(str(e))
+                return print_error(str(e))
         else:
             res = make_report(args.sweep_dir, args.out, log=log, jobs=args.jobs)
     except (ReportError, SceneError) as e:
-        return err(str(e))
+        return print_error(str(e))
     except KeyboardInterrupt:
         print("\nwarpmill: interrupted" + ("; the finished study runs are kept (run the same command again to "
                                           "resume)" if args.run_study else ""), file=sys.stderr)
