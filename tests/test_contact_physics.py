@@ -36,16 +36,12 @@ def _on_shell(x, shell=0.2):
     return math.hypot(x[0], x[1]) > shell - R
 
 
-DEVICES = ["cpu", pytest.param("cuda:0", marks=[
-    pytest.mark.cuda, pytest.mark.skipif(not wp.is_cuda_available(), reason="no CUDA device")])]
-
-
-@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("dim,integrator", [("2d", "verlet"), ("3d", "verlet"), ("2d", "symplectic_euler")])
 @pytest.mark.parametrize("e", [0.1, 0.4, 0.9])
 def test_head_on_ball_ball(device, dim, integrator, e):
     """Restitution e and contact time t_c = pi / (omega_n sqrt(1 - zeta^2)), omega_n = sqrt(k_n / m*),
-    m* = m / 2, measured from the positions: the steps with the centres closer than d."""
+    m* = m / 2, measured from the positions: the steps with the centres closer than d; on the
+    ``--device`` of the run (conftest.py: cpu unless ``pytest --device cuda:0``)."""
     r = head_on_impact(device, dim, e, integrator)
     # one impact: the step that ends the contact carries the full dashpot force, so the
     # restitution jumps by O(2 zeta omega_n dt) (~0.3 % at e = 0.1, t_c / dt = 1000) with the
