@@ -251,6 +251,12 @@ class ViserBackend(Backend):
         shape (a resized window); the user's own orbiting and zooming are left alone."""
         client.camera.on_update(lambda cam: self._fit(client))
 
+    def camera_for(self, aspect: float, fov: float):
+        """(position, look_at) that frames the mill shown now for a canvas of ``aspect`` (width /
+        height) and vertical field of view ``fov`` [rad] (``frame_camera``); None before the first mill."""
+        framing = getattr(self, "_frame", None)
+        return None if framing is None else frame_camera(*framing, aspect, fov)
+
     def _fit(self, client) -> None:
         cam = client.camera
         if cam.update_timestamp == 0.0 or not cam.image_height or getattr(self, "_frame", None) is None:
@@ -259,7 +265,7 @@ class ViserBackend(Backend):
         if abs(self._aspects.get(client.client_id, -1.0) - aspect) < 1e-3:
             return
         self._aspects[client.client_id] = aspect
-        position, look_at = frame_camera(*self._frame, aspect, cam.fov)
+        position, look_at = self.camera_for(aspect, cam.fov)
         with client.atomic():
             cam.position = position
             cam.look_at = look_at
