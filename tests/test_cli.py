@@ -2,11 +2,9 @@
 
 import json
 import math
-import os
 import re
 import signal
 import subprocess
-import sys
 import time
 
 import pytest
@@ -16,12 +14,6 @@ from warpmill.io import UNITS, read_run
 from warpmill.scene import Scene, default_scene
 
 SHORT = ["--set", "time.revolutions=1", "--set", "time.steady_start_rev=0", "--set", "time.settle=0.1"]
-ENV = dict(os.environ, PYTHONUNBUFFERED="1")
-
-
-def warpmill(*args, timeout=120, cwd=None):
-    return subprocess.run([sys.executable, "-m", "warpmill.cli", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=cwd, env=ENV)
 
 
 def documented_keys():
@@ -41,9 +33,9 @@ def test_documented_keys_match_summary_keys():
 
 
 @pytest.fixture(scope="module")
-def short_run(tmp_path_factory):
+def short_run(run_cli, tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "run.h5"
-    p = warpmill("run", *SHORT, "--out", str(out), "--json", "--no-progress")
+    p = run_cli("run", *SHORT, "--out", str(out), "--json", "--no-progress")
     return p, out
 
 
@@ -92,11 +84,11 @@ BAD_SETS = [
 
 
 @pytest.mark.parametrize("setting, words", BAD_SETS, ids=[s for s, _ in BAD_SETS])
-def test_bad_setting(tmp_path, setting, words):
+def test_bad_setting(run_cli, tmp_path, setting, words):
     new, old = tmp_path / "new.h5", tmp_path / "old.h5"
     old.write_bytes(b"not touched \x00\x01")
     for out, extra in ((new, []), (old, ["--overwrite"])):
-        p = warpmill("run", "--set", setting, "--out", str(out), *extra, "--no-progress", "--json")
+        p = run_cli("run", "--set", setting, "--out", str(out), *extra, "--no-progress", "--json")
         assert p.returncode == 2, p.stderr
         assert p.stdout == ""
         assert "Traceback" not in p.stderr and p.stderr.startswith("warpmill: error:")
@@ -106,7 +98,7 @@ def test_bad_setting(tmp_path, setting, words):
     assert old.read_bytes() == b"not touched \x00\x01"
 
 
-def test_bad_scene_files(tmp_path):
+def test_bad_scene_files(run_cli, tmp_path):
     old = tmp_path / "old.h5"
     old.write_bytes(b"keep")
     bad = tmp_path / "bad.toml"
@@ -120,7 +112,7 @@ def test_bad_scene_files(tmp_path):
              (tmp_path, ["is a directory"])]
     for path, words in cases:
         for out, extra in ((tmp_path / "new.h5", []), (old, ["--overwrite"])):
-            p = warpmill("run", str(path), "--out", str(out), *extra, "--no-progress")
+            p = run_cli("run", str(path), "--out", str(out), *extra, "--no-progress")
             assert p.returncode == 2, p.stderr
             assert "Traceback" not in p.stderr
             for w in words:
@@ -129,20 +121,45 @@ def test_bad_scene_files(tmp_path):
     assert old.read_bytes() == b"keep"
 
 
-def test_existing_out_refused(tmp_path):
+def test_existing_out_refused(run_cli, tmp_path):
     out = tmp_path / "run.h5"
     out.write_bytes(b"an earlier run")
-    p = warpmill("run", *SHORT, "--out", str(out), "--no-progress")
+    p = run_cli("run", *SHORT, "--out", str(out), "--no-progress")
     assert p.returncode == 2
     assert "exists" in p.stderr and "--overwrite" in p.stderr and "Traceback" not in p.stderr
     assert out.read_bytes() == b"an earlier run"
-    p = warpmill("run", *SHORT, "--out", str(tmp_path / "no" / "such" / "dir.h5"), "--no-progress")
+    p = run_cli("run", *SHORT, "--out", str(tmp_path / "no" / "such" / "dir.h5"), "--no-progress")
     assert p.returncode == 2 and "does not exist" in p.stderr
 
 
-def test_bad_device(tmp_path):
-    p = warpmill("run", *SHORT, "--device", "gpu", "--no-progress")
+def test_bad_device(run_cli):
+    p = run_cli("run", *SHORT, "--device", "gpu", "--no-progress")
     assert p.returncode == 2 and "run.device" in p.stderr and "cuda:N" in p.stderr
+
+
+SCENE_COMMANDS = {  # every command that loads a scene with --set / --device (warpmill.cli_common.load_scene)
+    "run": ["run", "--no-progress"],
+    "sweep": ["sweep", "--dry-run"],
+    "view": ["view", "--port", "0"],
+    "render": ["render", "--scene", "-o", "{tmp}/x.mp4", "--no-progress"],
+}
+
+
+@pytest.mark.parametrize("command", list(SCENE_COMMANDS))
+def test_every_command_loads_its_scene_alike(run_cli, tmp_path, command):
+    """The same one-line errors (exit status 2) from run, sweep, view and render --scene: a folder for the
+    scene file, a bad --set, a bad --device.  Nothing runs, nothing is written."""
+    (tmp_path / "adir").mkdir()
+    args = [a.format(tmp=tmp_path) for a in SCENE_COMMANDS[command]]
+    what = "a scene or sweep file" if command == "sweep" else "a scene file"
+    k = 2 if command == "render" else 1  # where the scene file goes: render --scene SCENE
+    cases = [(args[:k] + [str(tmp_path / "adir")] + args[k:], f"{tmp_path / 'adir'}: is a directory, not {what}"),
+             (args + ["--set", "mill.radius=-1"], "mill.radius = -1.0: must be in (0.01, 20] m"),
+             (args + ["--device", "gpu"], "run.device = 'gpu': must be 'cpu', 'cuda' or 'cuda:N'")]
+    for argv, message in cases:
+        p = run_cli(*argv)
+        assert (p.returncode, p.stdout, p.stderr) == (2, "", f"warpmill: error: {message}\n"), argv
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["adir"]
 
 
 def _frames(path):
@@ -153,13 +170,12 @@ def _frames(path):
     return len(r["frames"].get("positions", []))
 
 
-def test_sigint_leaves_interrupted_file(tmp_path):
+def test_sigint_leaves_interrupted_file(run_cli, tmp_path):
     out = tmp_path / "long.h5"
-    args = [sys.executable, "-m", "warpmill.cli", "run", "--set", "time.revolutions=20", "--set",
-            "time.settle=0.1", "--out", str(out), "--no-progress"]
     # a child of a shell's background job inherits SIGINT ignored: give it the default back
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = run_cli.popen("run", "--set", "time.revolutions=20", "--set", "time.settle=0.1", "--out", out,
+                         "--no-progress", stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 60
         while _frames(out) < 1:
@@ -181,6 +197,6 @@ def test_sigint_leaves_interrupted_file(tmp_path):
     assert r["series"] and all(len(v) >= 1 for v in r["series"].values())
 
 
-def test_module_entry_point_help():
-    p = warpmill("run", "--help")
+def test_module_entry_point_help(run_cli):
+    p = run_cli("run", "--help")
     assert p.returncode == 0 and "--out" in p.stdout and "--overwrite" in p.stdout

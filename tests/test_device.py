@@ -1,5 +1,6 @@
 """Quiet on a CPU machine (warpmill/device.py): the CLI prints no Warp CUDA-driver warning for
-``--device cpu``, and one clear error line for ``--device cuda`` where there is no CUDA."""
+``--device cpu``, and one clear error line for ``--device cuda`` where there is no CUDA (from every
+command that takes --device)."""
 
 import os
 import subprocess
@@ -16,11 +17,6 @@ ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 
 def _py(code):
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=ENV)
-
-
-def _warpmill(*args):
-    return subprocess.run([sys.executable, "-m", "warpmill.cli", *args], capture_output=True, text=True,
-                          timeout=300, env=ENV)
 
 
 @pytest.fixture(scope="module")
@@ -46,17 +42,20 @@ def test_init_warp_is_silent(warp_warns):
         pytest.skip("Warp prints no driver warning on this machine: nothing to hide")
 
 
-def test_cli_run_on_cpu_says_nothing_about_cuda(warp_warns):
-    p = _warpmill("run", "--device", "cpu", *TINY)
+def test_cli_run_on_cpu_says_nothing_about_cuda(run_cli, warp_warns):
+    p = run_cli("run", "--device", "cpu", *TINY, timeout=300)
     assert p.returncode == 0, p.stderr
     assert DRIVER_WARNING not in p.stderr and "CUDA" not in p.stderr, p.stderr
     assert "warpmill run summary" in p.stderr
 
 
-def test_cli_cuda_without_cuda_is_one_clear_line(has_cuda):
+@pytest.mark.parametrize("command", [["run", *TINY], ["view", "--port", "0"],
+                                     ["render", "--scene", "-o", "{tmp}/x.mp4", "--no-progress"]],
+                         ids=["run", "view", "render"])
+def test_cli_cuda_without_cuda_is_one_clear_line(run_cli, has_cuda, command, tmp_path):
     if has_cuda:
         pytest.skip("this machine has a CUDA device")
-    p = _warpmill("run", "--device", "cuda", *TINY)
+    p = run_cli(*[a.format(tmp=tmp_path) for a in command], "--device", "cuda", timeout=300)
     assert p.returncode == 2
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, p.stderr

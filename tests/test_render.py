@@ -4,8 +4,6 @@ where the run file says they are."""
 
 import math
 import os
-import subprocess
-import sys
 
 import imageio_ffmpeg
 import numpy as np
@@ -13,33 +11,11 @@ import pytest
 from PIL import Image
 
 from warpmill.analysis.load import dynamic_angle_of_repose, shoulder_toe
-from warpmill.cli import _static_arrays
-from warpmill.engine import Simulation
-from warpmill.io import RunWriter, read_run
-from warpmill.run import SERIES, run
+from warpmill.io import read_run
 from warpmill.scene import default_scene
 from warpmill.viewer import style
 from warpmill.viewer.frames import FileSource, MillInfo
 from warpmill.viewer.render import Renderer, frame_indices, render_run
-
-SHORT = ["time.settle=0.1", "time.revolutions=0.6", "time.steady_start_rev=0", "time.frame_interval=0.02"]
-
-
-def write_run(path, scene):
-    sim = Simulation(scene)
-    w = RunWriter(str(path), scene.to_toml(), scene.to_dict(), _static_arrays(sim.model), sim.model.n_worlds,
-                  series_names=SERIES)
-    res = run(scene, writer=w, sim=sim)
-    w.write_summary(res.summary)
-    w.close()
-    sim.close()
-    return path
-
-
-@pytest.fixture(scope="module")
-def run_file(tmp_path_factory):
-    return write_run(tmp_path_factory.mktemp("render") / "run.h5", default_scene().with_overrides(SHORT))
-
 
 def decode(path):
     gen = imageio_ffmpeg.read_frames(str(path))
@@ -52,9 +28,9 @@ def near(a, b, tol):
     return np.abs(np.asarray(a, int) - np.asarray(b, int)).max(axis=-1) <= tol
 
 
-def test_file_source_frames_are_the_run_frames(run_file):
-    src = FileSource(run_file)
-    raw = read_run(run_file)
+def test_file_source_frames_are_the_run_frames(short_run_file):
+    src = FileSource(short_run_file)
+    raw = read_run(short_run_file)
     assert src.n_frames == len(raw["frames"]["time"]) > 20
     f = src.frame(src.n_frames - 1)
     np.testing.assert_allclose(f.positions, raw["frames"]["positions"][-1])
@@ -68,13 +44,13 @@ def test_file_source_frames_are_the_run_frames(run_file):
     assert all(math.isfinite(f.powers[r]) and f.powers[r] > 0 for r in ("torque", "balance", "dissipation"))
 
 
-def test_overlay_is_the_analysis_of_its_window(run_file):
-    src = FileSource(run_file)
+def test_overlay_is_the_analysis_of_its_window(short_run_file):
+    src = FileSource(short_run_file)
     i = src.n_frames - 1
     ov = src.overlay(i)
     idx = ov.frames
     assert idx is not None and len(idx) >= 5 and idx[-1] <= i
-    raw = read_run(run_file)
+    raw = read_run(short_run_file)
     x, v, t = raw["frames"]["positions"][idx], raw["frames"]["velocities"][idx], raw["frames"]["time"][idx]
     info = src.info
     st = shoulder_toe(x, v, info.radii, info.mill_radius, info.inner_radius, src.omega_abs, info.direction,
@@ -99,8 +75,8 @@ def check_picture(img, frame, renderer, colouring="speed"):
     return balls_ok, lifters_ok
 
 
-def test_rendered_frame_shows_balls_and_lifters(run_file):
-    src = FileSource(run_file, pdp=True)
+def test_rendered_frame_shows_balls_and_lifters(short_run_file):
+    src = FileSource(short_run_file, pdp=True)
     f = src.frame(src.n_frames - 1)
     r = Renderer(src.info, 640, 360, pdp=True)
     img = r.render(f)
@@ -115,8 +91,8 @@ def test_rendered_frame_shows_balls_and_lifters(run_file):
     assert near(img[p[1], p[0]], style.INTERIOR, 12)
 
 
-def test_mp4_frame_count_size_rate_and_content(run_file, tmp_path):
-    src = FileSource(run_file)
+def test_mp4_frame_count_size_rate_and_content(short_run_file, tmp_path):
+    src = FileSource(short_run_file)
     out = tmp_path / "run.mp4"
     res = render_run(src, str(out), width=640, height=360, fps=25)
     n = len(frame_indices(src.times, 25))
@@ -135,8 +111,8 @@ def test_mp4_frame_count_size_rate_and_content(run_file, tmp_path):
         assert np.abs(img.astype(int) - r.render(f).astype(int)).mean() < 4.0
 
 
-def test_gif_and_png_frames(run_file, tmp_path):
-    src = FileSource(run_file)
+def test_gif_and_png_frames(short_run_file, tmp_path):
+    src = FileSource(short_run_file)
     res = render_run(src, str(tmp_path / "clip.gif"), width=160, height=120, fps=10, end=0.5)
     n = len(frame_indices(src.times, 10, end=0.5))
     assert res["frames"] == n
@@ -210,16 +186,15 @@ def test_3d_perspective_view():
         Renderer(src.info, view="oblique")
 
 
-def test_render_cli(run_file, tmp_path):
+def test_render_cli(run_cli, short_run_file, tmp_path):
     out = tmp_path / "cli.mp4"
-    cmd = [sys.executable, "-m", "warpmill.cli", "render", str(run_file), "-o", str(out), "--size", "320x240",
-           "--end", "0.3", "--no-progress"]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    opts = ["-o", out, "--size", "320x240", "--end", "0.3", "--no-progress"]
+    p = run_cli("render", short_run_file, *opts)
     assert p.returncode == 0, p.stderr
     meta, frames = decode(out)
-    assert meta["size"] == (320, 240) and len(frames) == len(frame_indices(FileSource(run_file).times, 50, end=0.3))
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)  # exists, no --overwrite
+    n = len(frame_indices(FileSource(short_run_file).times, 50, end=0.3))
+    assert meta["size"] == (320, 240) and len(frames) == n
+    p = run_cli("render", short_run_file, *opts)  # exists, no --overwrite
     assert p.returncode == 2 and "exists" in p.stderr
-    p = subprocess.run(cmd[:4] + [str(tmp_path / "missing.h5")] + cmd[5:] + ["--overwrite"], capture_output=True,
-                       text=True, timeout=120)
+    p = run_cli("render", tmp_path / "missing.h5", *opts, "--overwrite")
     assert p.returncode == 2 and "not found" in p.stderr

@@ -10,7 +10,6 @@ import re
 import shutil
 import signal
 import subprocess
-import sys
 import time
 import urllib.request
 
@@ -105,15 +104,8 @@ def test_live_controls_speed_pause_reset_restart(live):
         c.set_liner("60")
 
 
-@pytest.fixture(scope="module")
-def run_file(tmp_path_factory):
-    from test_render import SHORT, write_run
-
-    return write_run(tmp_path_factory.mktemp("viewer") / "run.h5", default_scene().with_overrides(SHORT))
-
-
-def test_playback_follows_wall_time_and_seeks(run_file):
-    src = FileSource(run_file)
+def test_playback_follows_wall_time_and_seeks(short_run_file):
+    src = FileSource(short_run_file)
     pl = Player(src, speed=1.0, loop=False)
     v = Viewer(pl, NullBackend()).start()
     try:
@@ -211,8 +203,6 @@ def canvas_box(page):
 def page_camera(v, page):
     """The camera of the page's client once the server has framed it for the page's canvas:
     (position, fov [deg], canvas box)."""
-    from warpmill.viewer.live import frame_camera
-
     def framed():
         box = canvas_box(page)  # the canvas of the page's current size (the docked panel beside it)
         if abs(box["height"] - page.viewport_size["height"]) > 2:
@@ -221,7 +211,7 @@ def page_camera(v, page):
         cam = client.camera
         if cam.update_timestamp == 0.0 or abs(cam.aspect - box["width"] / box["height"]) > 0.01:
             return None
-        want = frame_camera(*v.backend._frame, cam.aspect, cam.fov)[0]
+        want = v.backend.camera_for(cam.aspect, cam.fov)[0]
         return (cam, box) if np.allclose(cam.position, want, atol=1e-4) else None
 
     cam, box = poll(framed, timeout=30, what="the page's camera framed for its canvas")
@@ -389,11 +379,11 @@ def test_several_tabs_and_a_closing_tab(browser, page, served):
 
 
 @needs_browser
-def test_playback_page_has_a_timeline(browser, run_file, served):
+def test_playback_page_has_a_timeline(browser, short_run_file, served):
     from warpmill.viewer.live import ViserViewer
 
     served[0].pause()  # the live run of the other tests would share the two cores with this one
-    pl = Player(FileSource(run_file), loop=True)
+    pl = Player(FileSource(short_run_file), loop=True)
     v = ViserViewer(pl, port=0).start()
     page = open_page(browser, v.url)
     try:
@@ -411,10 +401,9 @@ def test_playback_page_has_a_timeline(browser, run_file, served):
         served[0].resume()
 
 
-def test_view_command_serves_and_stops_on_ctrl_c():
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    p = subprocess.Popen([sys.executable, "-m", "warpmill.cli", "view", "--port", "0", "--set", "time.settle=0.05"],
-                         stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
+def test_view_command_serves_and_stops_on_ctrl_c(run_cli):
+    p = run_cli.popen("view", "--port", "0", "--set", "time.settle=0.05", stderr=subprocess.PIPE,
+                      stdout=subprocess.DEVNULL)
     try:
         url = None
         end = time.monotonic() + 90
