@@ -47,8 +47,6 @@ class Model:
     """World of each ball, shape (n,)."""
     x0: np.ndarray
     """Initial positions [m], shape (n, 3)."""
-    world_omega: np.ndarray
-    """Operating angular velocity about +z [rad/s], shape (w,)."""
     world_shell_r: np.ndarray
     world_inner_r: np.ndarray
     world_length: np.ndarray
@@ -77,7 +75,7 @@ class Model:
 
     @property
     def n_worlds(self) -> int:
-        return len(self.world_omega)
+        return len(self.scenes)
 
 
 def _features(scenes: list[Scene], liners: list[LinerGeometry]) -> Features:
@@ -100,6 +98,19 @@ def _features(scenes: list[Scene], liners: list[LinerGeometry]) -> Features:
         integrator=s0.time.integrator,
     )
 
+
+SKIN_FRACTION = 0.4
+"""Verlet skin as a fraction of the smallest ball radius.  The list holds the pairs closer
+than their contact distance plus the skin and is rebuilt once a ball has moved half the
+skin: a larger skin means longer lists (more pairs tested every step), a smaller one more
+frequent rebuilds; 0.4 r_min lets a ball move 0.2 r_min between rebuilds."""
+
+INERTIA_FACTOR = {2: 0.5, 3: 0.4}
+"""k of the moment of inertia I = k m r^2 by dimension: a disc (2D) 1/2, a sphere 2/5."""
+
+NO_SLIDING_MU = 1e30
+"""Friction coefficient stored for mu = inf (no sliding): the kernels' Coulomb cap mu F_n
+with a finite number, never reached."""
 
 MAX_GRID_CELLS = 1 << 22
 """Cap on the hash grid's cells (two int32 per cell: 32 MiB).  Past it the grid wraps:
@@ -148,7 +159,7 @@ def build_model(
     radius, mass, inertia, world, xs = [], [], [], [], []
     seg_a, seg_b, seg_start, pts, pt_start = [], [], [0], [], [0]
     mat = np.zeros((2 * len(scenes), 5))
-    omega, shell_r, inner_r, length, scale = [], [], [], [], []
+    shell_r, inner_r, length, scale = [], [], [], []
     reach = 0.0
     for w, (s, g) in enumerate(zip(scenes, liners)):
         if positions is not None:
@@ -162,16 +173,15 @@ def build_model(
             x, d = place_balls(s, g.inner_radius, rng)
         r = 0.5 * d
         m = np.array([physics.sphere_mass(di, s.media.density) for di in d])
-        k = 0.5 if feat.dim == 2 else 0.4
+        k = INERTIA_FACTOR[feat.dim]
         radius.append(r)
         mass.append(m)
         inertia.append(k * m * r * r)
         world.append(np.full(len(d), w, dtype=np.int32))
         xs.append(x)
         for pair, pm in ((0, s.materials.ball_ball), (1, s.materials.ball_liner)):
-            mu = pm.friction if math.isfinite(pm.friction) else 1e30
+            mu = pm.friction if math.isfinite(pm.friction) else NO_SLIDING_MU
             mat[2 * w + pair] = (pm.kn, pm.ks, physics.damping_ratio(pm.restitution), mu, float(pm.clip_normal))
-        omega.append(s.omega())
         shell_r.append(g.shell_radius if g.shell_radius is not None else 0.0)
         inner_r.append(g.inner_radius)
         thick = slice_thickness(s)
@@ -188,7 +198,7 @@ def build_model(
 
     radius = np.concatenate(radius)
     r_min = float(radius.min())
-    skin = 0.4 * r_min
+    skin = SKIN_FRACTION * r_min
     cut = 2.0 * float(radius.max()) + skin
     origin, grid_dims = _tile_worlds(len(scenes), reach, max(length), cut, feat.dim)
     g0 = scenes[0].mill.gravity  # shared by every world (check_batch above)
@@ -202,7 +212,6 @@ def build_model(
         inertia=np.concatenate(inertia),
         ball_world=np.concatenate(world),
         x0=np.concatenate(xs),
-        world_omega=np.array(omega, dtype=np.float64),
         world_shell_r=np.array(shell_r),
         world_inner_r=np.array(inner_r),
         world_length=np.array(length),
