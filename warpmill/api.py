@@ -202,50 +202,6 @@ def read_run(path) -> dict:
     return _read_run(path)
 
 
-_SIMULATION_EXAMPLE = """
-Build the engine, step it yourself, read the state as numpy arrays (``run`` does this with
-sampling, frames and the power routes)::
-
-    >>> import numpy as np, warpmill
-    >>> sim = warpmill.Simulation(warpmill.default_scene())    # one world; a list gives a batch
-    >>> sim.step(200)                                          # 200 steps of sim.dt seconds
-    >>> x, v, w = sim.state_numpy()                            # positions, velocities, spins (n, 3)
-    >>> x.shape, bool(np.all(np.hypot(x[:, 0], x[:, 1]) < 0.2))
-    ((44, 3), True)
-    >>> sim.set_omega(warpmill.default_scene().omega())        # start the drive (rad/s about +z)
-    >>> sim.step(100); round(sim.time / sim.dt)
-    300
-    >>> kinetic, potential, elastic = sim.energies()           # J per world
-    >>> sim.close()
-"""
-
-_simulation_class = None
-
-
-def _make_simulation_class():
-    """``warpmill.Simulation``: ``warpmill.engine.Simulation`` that initialises Warp quietly first,
-    documented with an example (the engine's class is untouched)."""
-    global _simulation_class
-    if _simulation_class is None:
-        from .device import init_warp
-
-        init_warp()
-        from .engine import Simulation as _EngineSimulation
-
-        def __init__(self, *args, **kwargs):
-            init_warp()
-            _EngineSimulation.__init__(self, *args, **kwargs)
-
-        doc = (inspect.cleandoc(_EngineSimulation.__doc__ or "") + "\n\n(``warpmill.Simulation`` is "
-               "``warpmill.engine.Simulation`` that first initialises Warp quietly.)\n\nExample::\n\n"
-               + inspect.cleandoc(_SIMULATION_EXAMPLE))
-        __init__.__signature__ = inspect.signature(_EngineSimulation.__init__)
-        __init__.__doc__ = _EngineSimulation.__init__.__doc__
-        cls = type("Simulation", (_EngineSimulation,), {"__init__": __init__, "__doc__": doc, "__module__": __name__})
-        _simulation_class = cls
-    return _simulation_class
-
-
 # ----------------------------------------------------------------------------- sweeps
 def sweep(grid, outdir, base=None, *, seeds=None, workers=None, batch: int = 16, retries: int = 2,
           scheduler=None, progress: bool = False):
@@ -369,8 +325,10 @@ highest_impact_energy = _with_example(_spectra.highest_impact_energy, _RUN_EVENT
 
 
 def __getattr__(name):
-    if name == "Simulation":
-        return _make_simulation_class()
+    if name == "Simulation":  # imported on first use: ``import warpmill`` loads no Warp
+        from .engine import Simulation
+
+        return Simulation
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
