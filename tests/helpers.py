@@ -1,4 +1,5 @@
-"""Scenes and measurements shared by the physics tests (analytic setups only)."""
+"""Scenes, measurements and checks shared by the physics tests (analytic setups, batches of worlds,
+bit-identical runs)."""
 
 import math
 
@@ -131,3 +132,52 @@ def liner_springs(sim):
     hist = sim.walls.wall_hist.numpy().astype(np.float64)
     ii, kk = np.nonzero(ids >= 0)
     return {(int(i), int(ids[i, k])): hist[i, k] for i, k in zip(ii, kk)}
+
+
+# ----------------------------------------------------------------------------- batches and graphs
+BATCH_SMALL = {"mill.radius": 0.1, "media.diameter": 0.02, "run.precision": "float64"}
+
+
+def check_worlds_apart(sim):
+    """Per-world brute force over a batch: no list pair crosses worlds; every touching pair of one world is
+    listed.  Returns the number of touching pairs."""
+    bw = sim.model.ball_world
+    ii, jj = sim.neighbor_pairs()
+    assert np.all(bw[ii] == bw[jj]), f"{int(np.sum(bw[ii] != bw[jj]))} list pairs join two worlds"
+    listed = set(zip(ii.tolist(), jj.tolist()))
+    x = sim.state_numpy()[0]
+    r = sim.model.radius
+    n_touch = 0
+    for w in range(sim.model.n_worlds):
+        idx = np.flatnonzero(bw == w)
+        d = np.linalg.norm(x[idx, None, :] - x[None, idx, :], axis=2)
+        a, b = np.nonzero((d < r[idx, None] + r[None, idx]) & ~np.eye(len(idx), dtype=bool))
+        missing = [(int(idx[p]), int(idx[q])) for p, q in zip(a, b) if (int(idx[p]), int(idx[q])) not in listed]
+        assert not missing, f"world {w}: touching pairs missing from the list: {missing[:5]}"
+        n_touch += len(a)
+    return n_touch
+
+
+def _speeds(n):
+    return [40.0 + 50.0 * k / max(1, n - 1) for k in range(n)]
+
+
+def batch_scenes(n, **fields):
+    """n small 2d mills (float64) of one time step, seeds 0..n-1, speeds 40-90 % of N_c, profiles 45/75/90 in turn."""
+    return [scene("2d", **{**BATCH_SMALL, **fields, "run.seed": k, "mill.speed_percent_critical": p,
+                           "liner.profile": ("45", "75", "90")[k % 3]})
+            for k, p in enumerate(_speeds(n))]
+
+
+def assert_same_run(a, b):
+    """Two Simulations are bit-identical: state, accumulators, events (sorted), time and step index."""
+    for u, v in zip(a.state_numpy(), b.state_numpy()):
+        np.testing.assert_array_equal(u, v)
+    for u, v in zip(a.take_accumulators(), b.take_accumulators()):
+        np.testing.assert_array_equal(u, v)
+    ea, eb = a.take_events(close_open=True), b.take_events(close_open=True)
+    assert len(ea) == len(eb)
+    ea, eb = np.sort(ea, order=["kind", "i", "j", "t0"]), np.sort(eb, order=["kind", "i", "j", "t0"])
+    for f in ea.dtype.names:
+        np.testing.assert_array_equal(ea[f], eb[f], err_msg=f)
+    assert a.time == b.time and a.step_index == b.step_index

@@ -10,47 +10,15 @@ import numpy as np
 import pytest
 
 import warpmill.model
-from helpers import scene
+from helpers import batch_scenes, check_worlds_apart
 from warpmill.engine import Simulation
-
-SMALL = {"mill.radius": 0.1, "media.diameter": 0.02, "run.precision": "float64"}
-
-
-def _check_worlds_apart(sim):
-    """Per-world brute force: no list pair crosses worlds; every touching pair of one world is listed."""
-    bw = sim.model.ball_world
-    ii, jj = sim.neighbor_pairs()
-    assert np.all(bw[ii] == bw[jj]), f"{int(np.sum(bw[ii] != bw[jj]))} list pairs join two worlds"
-    listed = set(zip(ii.tolist(), jj.tolist()))
-    x = sim.state_numpy()[0]
-    r = sim.model.radius
-    n_touch = 0
-    for w in range(sim.model.n_worlds):
-        idx = np.flatnonzero(bw == w)
-        d = np.linalg.norm(x[idx, None, :] - x[None, idx, :], axis=2)
-        a, b = np.nonzero((d < r[idx, None] + r[None, idx]) & ~np.eye(len(idx), dtype=bool))
-        missing = [(int(idx[p]), int(idx[q])) for p, q in zip(a, b) if (int(idx[p]), int(idx[q])) not in listed]
-        assert not missing, f"world {w}: touching pairs missing from the list: {missing[:5]}"
-        n_touch += len(a)
-    return n_touch
-
-
-def _speeds(n):
-    return [40.0 + 50.0 * k / max(1, n - 1) for k in range(n)]
-
-
-def _batch(n, **fields):
-    return [scene("2d", **{**SMALL, **fields, "run.seed": k, "mill.speed_percent_critical": p,
-                           "liner.profile": ("45", "75", "90")[k % 3]})
-            for k, p in enumerate(_speeds(n))]
-
 
 @pytest.mark.parametrize("max_cells", [None, 64])
 def test_many_worlds_never_meet(monkeypatch, max_cells):
     """40 worlds; with max_cells = 64 the hash grid wraps so all worlds share its buckets."""
     if max_cells:
         monkeypatch.setattr(warpmill.model, "MAX_GRID_CELLS", max_cells)
-    scenes = _batch(40)
+    scenes = batch_scenes(40)
     sim = Simulation(scenes, threads=1)
     if max_cells:
         assert np.prod(sim.model.grid_dims) <= max_cells
@@ -59,12 +27,12 @@ def test_many_worlds_never_meet(monkeypatch, max_cells):
     touching = 0
     for _ in range(4):
         sim.step(1000)
-        touching += _check_worlds_apart(sim)
+        touching += check_worlds_apart(sim)
     assert touching > 40 * 10  # many contacts were checked
 
 
 def test_64_worlds_equal_64_single_runs():
-    scenes = _batch(64)
+    scenes = batch_scenes(64)
     batch = Simulation(scenes, threads=1)
     batch.set_omega([s.omega() for s in scenes])
     batch.step(5000)
@@ -81,14 +49,14 @@ def test_64_worlds_equal_64_single_runs():
 
 
 def test_thousand_worlds_2000_steps_never_meet():
-    scenes = _batch(1000)
+    scenes = batch_scenes(1000)
     sim = Simulation(scenes)
     sim.set_omega([s.omega() for s in scenes])
     sim.step(3000)  # the balls land on each other
     touching = 0
     for _ in range(4):
         sim.step(500)
-        touching += _check_worlds_apart(sim)
+        touching += check_worlds_apart(sim)
     assert touching > 1000 * 10
     x = sim.state_numpy()[0]
     assert np.all(np.hypot(x[:, 0], x[:, 1]) < 0.1)  # every ball stays inside its own shell

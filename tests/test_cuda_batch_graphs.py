@@ -5,9 +5,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from helpers import scene
-from test_batch import _batch, _check_worlds_apart
-from test_graphs import _same
+from helpers import assert_same_run, batch_scenes, check_worlds_apart, scene
 from warpmill.engine import Simulation
 
 wp.init()
@@ -28,25 +26,25 @@ def test_cuda_graph_replay_equals_step_by_step(dim):
         sim.set_omega(s.omega())
         sim.step(2000)
     assert a.graph_replays > 50
-    _same(a, b)
+    assert_same_run(a, b)
 
 
 def test_cuda_thousand_worlds_never_meet():
-    scenes = [s.with_overrides(['run.device="cuda:0"']) for s in _batch(1000)]
+    scenes = [s.with_overrides(['run.device="cuda:0"']) for s in batch_scenes(1000)]
     sim = Simulation(scenes)
     sim.set_omega([s.omega() for s in scenes])
     sim.step(3000)
     touching = 0
     for _ in range(4):
         sim.step(500)
-        touching += _check_worlds_apart(sim)
+        touching += check_worlds_apart(sim)
     assert touching > 1000 * 10
     x = sim.state_numpy()[0]
     assert np.all(np.hypot(x[:, 0], x[:, 1]) < 0.1)
 
 
 def test_cuda_batch_equals_single_runs():
-    scenes = [s.with_overrides(['run.device="cuda:0"']) for s in _batch(16)]
+    scenes = [s.with_overrides(['run.device="cuda:0"']) for s in batch_scenes(16)]
     batch = Simulation(scenes)
     batch.set_omega([s.omega() for s in scenes])
     batch.step(5000)

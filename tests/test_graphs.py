@@ -8,11 +8,10 @@ liner-slot growth, step counts that are not a multiple of the graph, and a chang
 of speed.
 """
 
-import numpy as np
 import pytest
 
 import warpmill.engine
-from helpers import scene
+from helpers import assert_same_run, scene
 from warpmill.engine import Simulation
 
 DIMS = ["2d", "slab", "3d"]
@@ -26,19 +25,6 @@ def _pair(dim, **fields):
     return s, a, b
 
 
-def _same(a, b):
-    for u, v in zip(a.state_numpy(), b.state_numpy()):
-        np.testing.assert_array_equal(u, v)
-    for u, v in zip(a.take_accumulators(), b.take_accumulators()):
-        np.testing.assert_array_equal(u, v)
-    ea, eb = a.take_events(close_open=True), b.take_events(close_open=True)
-    assert len(ea) == len(eb)
-    ea, eb = np.sort(ea, order=["kind", "i", "j", "t0"]), np.sort(eb, order=["kind", "i", "j", "t0"])
-    for f in ea.dtype.names:
-        np.testing.assert_array_equal(ea[f], eb[f], err_msg=f)
-    assert a.time == b.time and a.step_index == b.step_index
-
-
 @pytest.mark.parametrize("dim", DIMS)
 def test_graph_replay_equals_step_by_step(dim):
     s, a, b = _pair(dim)
@@ -49,7 +35,7 @@ def test_graph_replay_equals_step_by_step(dim):
         sim.step(1500)
     assert a.graph_replays > 100 and b.graph_replays == 0
     assert a.n_rebuilds == b.n_rebuilds > 1
-    _same(a, b)
+    assert_same_run(a, b)
 
 
 def test_graph_survives_slot_growth():
@@ -60,7 +46,7 @@ def test_graph_survives_slot_growth():
         sim.set_omega(s.omega())
         sim.step(6000)
     assert a.n_slot_overflows > 0 and a.n_slots == b.n_slots > 1
-    _same(a, b)
+    assert_same_run(a, b)
 
 
 def test_graphs_default_by_size(monkeypatch):
