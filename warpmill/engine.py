@@ -75,6 +75,22 @@ class Simulation:
     on a GPU, Warp's CPU graph on the CPU — instead of 2 K launches from Python;
     needs lazy flags and one thread; default: on for GPUs and for one-thread CPU runs
     below ``GRAPH_MAX_BALLS`` balls, where the launch overhead is the cost).
+
+    ``warpmill.Simulation`` is this class.  Build the engine, step it yourself, read the
+    state as numpy arrays (``warpmill.run`` does this with sampling, frames and the power
+    routes)::
+
+        >>> import numpy as np, warpmill
+        >>> sim = warpmill.Simulation(warpmill.default_scene())    # one world; a list gives a batch
+        >>> sim.step(200)                                          # 200 steps of sim.dt seconds
+        >>> x, v, w = sim.state_numpy()                            # positions, velocities, spins (n, 3)
+        >>> x.shape, bool(np.all(np.hypot(x[:, 0], x[:, 1]) < 0.2))
+        ((44, 3), True)
+        >>> sim.set_omega(warpmill.default_scene().omega())        # start the drive (rad/s about +z)
+        >>> sim.step(100); round(sim.time / sim.dt)
+        300
+        >>> kinetic, potential, elastic = sim.energies()           # J per world
+        >>> sim.close()
     """
 
     def __init__(
@@ -90,7 +106,7 @@ class Simulation:
         nbr_capacity: int | None = None,
         overlaps: str = "resolve",
         lazy_flags: bool | None = None,
-        liner_slots: int = 4,
+        liner_slots: int = st.LINER_SLOTS,
         graphs: bool | None = None,
     ):
         init_warp()
