@@ -127,6 +127,8 @@ class Simulation:
             threads = 2 if (n >= TWO_THREAD_MIN_BALLS and (os.cpu_count() or 1) >= 2) else 1
         self.threads = int(threads)
         self._pool = ThreadPoolExecutor(1) if self.threads == 2 else None
+        self.n_active = n
+        """Balls stepped: those of the active worlds, 0 .. n_active - 1 (``set_active_worlds``)."""
         self.split_at = n // 2
         """First ball of the second thread's range (moved to halve the work at each rebuild)."""
         self._half_times = np.zeros(2)
@@ -241,10 +243,11 @@ class Simulation:
 
     # ------------------------------------------------------------------ read-out of the list
     def neighbor_pairs(self) -> tuple[np.ndarray, np.ndarray]:
-        """The Verlet list now as two index arrays (i, j): ball j is in ball i's row."""
+        """The Verlet list now as two index arrays (i, j): ball j is in ball i's row (balls of
+        the active worlds; a retired world's rows are no longer kept)."""
         lst = self.lists[self.nlist]
-        nb = lst.nbr.numpy()
-        cnt = np.minimum(lst.count.numpy(), nb.shape[1])
+        nb = lst.nbr.numpy()[: self.n_active]
+        cnt = np.minimum(lst.count.numpy()[: self.n_active], nb.shape[1])
         ii = np.repeat(np.arange(len(cnt)), cnt)
         jj = nb[np.arange(nb.shape[1])[None, :] < cnt[:, None]]
         return ii, jj
@@ -375,12 +378,13 @@ class Simulation:
                 ev[f] = state[f][ii, kk]
             return ev
 
+        na = self.n_active  # a retired world's events were closed when it retired
         lst = self.lists[self.nlist]
-        nb, sb = lst.nbr.numpy(), lst.events.numpy()
-        live = np.arange(nb.shape[1])[None, :] < lst.count.numpy()[:, None]
+        nb, sb = lst.nbr.numpy()[:na], lst.events.numpy()[:na]
+        live = np.arange(nb.shape[1])[None, :] < lst.count.numpy()[:na, None]
         ii, kk = np.nonzero((sb["t0"] >= 0) & live)
         ball = rows(KIND_BALL_BALL, ii, nb[ii, kk], sb, kk)
-        sw, ids = self.walls.events.numpy(), self.walls.wall_id.numpy()
+        sw, ids = self.walls.events.numpy()[:na], self.walls.wall_id.numpy()[:na]
         ii, kk = np.nonzero((ids >= 0) & (sw["t0"] >= 0))
         elem = ids[ii, kk]
         out = np.concatenate([ball, rows(element_kind(elem), ii, elem, sw, kk)])
@@ -394,7 +398,7 @@ class Simulation:
         the Warp kernel fn launches (its first call in the process runs on one thread).
         Two threads split the balls at ``split_at``; ``timed``: the two halves' times feed
         the balance (``_balance_split``)."""
-        n = self.model.n_balls
+        n = self.n_active
         if self.threads == 2 and n >= 2 and id(kernel) not in _CALLED_ONCE:
             half = self.split_at
             fn(0, half, 0)
@@ -425,7 +429,7 @@ class Simulation:
         a ball is mostly its touching contacts, and a settled charge is dense at the bottom,
         where the fill put the first balls: an even split by count gave one thread 60 % of
         the step.  Results do not depend on the split (gather-only kernels)."""
-        n = self.model.n_balls
+        n = self.n_active
         t_a, t_b = self._half_times
         if self.threads != 2 or n < 2 or t_a <= 0 or t_b <= 0:
             return
@@ -463,7 +467,7 @@ class Simulation:
                     wp.launch(self.k_build_brute, dim=cnt, device=self.device, inputs=[
                         off, self.dmodel, ft(m.skin), x, old, new, self.walls.x_build])
             self._split(launch, kernel)
-            max_count = int(new.count.numpy().max()) if m.n_balls else 0
+            max_count = int(new.count.numpy()[: self.n_active].max()) if self.n_active else 0
             if max_count <= self.nbr_cap:
                 self._balance_split()
                 break
@@ -516,7 +520,7 @@ class Simulation:
         key = (id(self.state), self.nlist)
         g = self._graphs.get(key)
         if g is None:
-            n = self.model.n_balls
+            n = self.n_active
             a, b = self.state, self.state_next
             with wp.ScopedCapture(device=self.device) as cap:
                 for _ in range(self.check_every):
@@ -603,6 +607,37 @@ class Simulation:
             self.drain_events()
 
     # ------------------------------------------------------------------ control
+    def set_active_worlds(self, k: int):
+        """Step only worlds 0 .. k-1 from now on (k <= n_worlds); the others keep their state,
+        and their open collision events are closed now (``take_events`` returns them).  A
+        batch whose worlds are ordered by their end step, longest first, retires each world
+        when it is done, so no step is spent on a finished mill.  Worlds never act on each
+        other, so the active ones step as they would alone."""
+        m = self.model
+        if not 0 <= k <= m.n_worlds:
+            raise ValueError(f"active worlds = {k}: must be in [0, {m.n_worlds}]")
+        n_active = int(np.searchsorted(m.ball_world, k))  # balls are stored world by world
+        if n_active == self.n_active:
+            return
+        if n_active > self.n_active:
+            raise ValueError(f"active worlds = {k}: a retired world cannot come back")
+        if self.features.events:
+            ev = self.open_events()
+            self.events.append(ev[ev["world"] >= k])
+            self._close_events_from(n_active)
+        self.n_active = n_active
+        self.split_at = max(1, n_active // 2)
+        self._half_times = np.zeros(2)
+        self._forget_launches()
+
+    def _close_events_from(self, first_ball: int):
+        """Mark the open events of balls first_ball .. n-1 closed (their rows were taken)."""
+        for arr in (self.lists[self.nlist].events, self.walls.events):
+            if arr.shape[0] == self.model.n_balls:
+                a = arr.numpy()
+                a["t0"][first_ball:] = -1.0
+                arr.assign(a)
+
     def set_omega(self, omega: np.ndarray | float):
         """Set the liner's angular velocity about +z [rad/s] per world, keeping the
         liner angle continuous."""

@@ -120,6 +120,22 @@ def steady_state(series: dict, w: int, start_rev: float, end_rev: float) -> dict
     return out
 
 
+def retirements(steps_plan) -> list[tuple[int, int]]:
+    """When finished worlds of a batch stop being stepped: (step count, worlds left active),
+    in order.  The last active world retires once it and every world after it are done, so
+    a batch ordered longest run first spends no step on a finished mill (the sweep orders
+    its batches so); worlds still running are never touched."""
+    ends = [w.end_step for w in steps_plan.worlds]
+    out, at = [], 0
+    for k in range(len(ends) - 1, 0, -1):
+        at = max(at, ends[k])
+        if at < steps_plan.total_steps and (not out or out[-1][0] != at):
+            out.append((at, k))
+        elif out and out[-1][0] == at:
+            out[-1] = (at, k)
+    return out
+
+
 def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation | None = None) -> RunResult:
     """Settle the charge, turn the mill for the scene's revolutions, return the series.
 
@@ -142,14 +158,22 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
     k0 = sim.step_index
     t_compute = time.perf_counter()
 
+    retire = retirements(steps_plan)
+
     def advance(end):
-        """Step to step count ``end`` of the plan, sampling and writing frames at its points."""
+        """Step to step count ``end`` of the plan, sampling and writing frames at its points,
+        and retiring finished worlds (``retirements``)."""
         nonlocal done
         while sim.step_index - k0 < end:
-            chunk = steps_plan.chunk(sim.step_index - k0, end)
+            k = sim.step_index - k0
+            chunk = steps_plan.chunk(k, end)
+            if retire and retire[0][0] > k:
+                chunk = min(chunk, retire[0][0] - k)
             sim.step(chunk)
             done += chunk
             k = sim.step_index - k0
+            while retire and retire[0][0] <= k:
+                sim.set_active_worlds(retire.pop(0)[1])
             sampled = steps_plan.is_sample(k)
             if sampled:
                 row = probe.sample()
