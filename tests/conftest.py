@@ -56,7 +56,7 @@ class Cli:
     def argv(self, *args) -> list:
         return [sys.executable, "-m", "warpmill.cli", *map(str, args)]
 
-    def __call__(self, *args, timeout=120, cwd=None) -> subprocess.CompletedProcess:
+    def __call__(self, *args, timeout=300, cwd=None) -> subprocess.CompletedProcess:
         """Run it to the end: the CompletedProcess (``returncode``, text ``stdout`` and ``stderr``)."""
         return subprocess.run(self.argv(*args), capture_output=True, text=True, timeout=timeout, cwd=cwd, env=self.env)
 
@@ -67,7 +67,7 @@ class Cli:
 
 @pytest.fixture(scope="session")
 def run_cli():
-    """``run_cli("run", "--set", ..., timeout=120, cwd=None)`` runs the ``warpmill`` command to the end;
+    """``run_cli("run", "--set", ..., timeout=300, cwd=None)`` runs the ``warpmill`` command to the end;
     ``run_cli.popen(...)`` starts it (``Cli``)."""
     return Cli()
 

@@ -43,7 +43,7 @@ def test_init_warp_is_silent(warp_warns):
 
 
 def test_cli_run_on_cpu_says_nothing_about_cuda(run_cli, warp_warns):
-    p = run_cli("run", "--device", "cpu", *TINY, timeout=300)
+    p = run_cli("run", "--device", "cpu", *TINY)
     assert p.returncode == 0, p.stderr
     assert DRIVER_WARNING not in p.stderr and "CUDA" not in p.stderr, p.stderr
     assert "warpmill run summary" in p.stderr
@@ -55,7 +55,7 @@ def test_cli_run_on_cpu_says_nothing_about_cuda(run_cli, warp_warns):
 def test_cli_cuda_without_cuda_is_one_clear_line(run_cli, has_cuda, command, tmp_path):
     if has_cuda:
         pytest.skip("this machine has a CUDA device")
-    p = run_cli(*[a.format(tmp=tmp_path) for a in command], "--device", "cuda", timeout=300)
+    p = run_cli(*[a.format(tmp=tmp_path) for a in command], "--device", "cuda")
     assert p.returncode == 2
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, p.stderr

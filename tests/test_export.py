@@ -22,14 +22,6 @@ from warpmill.io import RunWriter
 
 SHORT = ["--set", "time.revolutions=0.3", "--set", "time.steady_start_rev=0", "--set", "time.settle=0.05",
          "--no-progress"]
-ENV = dict(os.environ, PYTHONUNBUFFERED="1")
-
-
-def warpmill(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "warpmill.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env=ENV)
-
-
 def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -39,9 +31,9 @@ def tree_digest(d: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def run_file(tmp_path_factory):
+def run_file(run_cli, tmp_path_factory):
     out = tmp_path_factory.mktemp("export") / "run.h5"
-    p = warpmill("run", *SHORT, "--out", out)
+    p = run_cli("run", *SHORT, "--out", out)
     assert p.returncode == 0, p.stderr
     assert f"ParaView: {out.with_suffix('.xmf')}" in p.stderr
     return out
@@ -188,10 +180,10 @@ def test_vtk_readers_read_the_xdmf_and_vtu_files(run_file, tmp_path):
 
 
 # -- VTK ----------------------------------------------------------------------------
-def test_vtk_export_reads_back_with_meshio(run_file, tmp_path):
+def test_vtk_export_reads_back_with_meshio(run_cli, run_file, tmp_path):
     out = tmp_path / "vtk"
     before = digest(run_file)
-    p = warpmill("export", run_file, "--vtk", out)
+    p = run_cli("export", run_file, "--vtk", out)
     assert p.returncode == 0, p.stderr
     assert digest(run_file) == before  # the run file is only read
     fr = frames(run_file)
@@ -271,14 +263,14 @@ KILLED = textwrap.dedent("""
 """)
 
 
-def test_export_of_a_killed_run(tmp_path):
+def test_export_of_a_killed_run(run_cli, tmp_path):
     path = tmp_path / "run.h5"
     code = KILLED.format(testdir=os.path.dirname(__file__), path=str(path))
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
     with h5py.File(path, "r") as f:
         assert f.attrs["status"] == "running" and f["frames/positions"].shape[0] == 6
     before = digest(path)
-    p = warpmill("export", path, "--xdmf", "--vtk", tmp_path / "vtk")
+    p = run_cli("export", path, "--xdmf", "--vtk", tmp_path / "vtk")
     assert p.returncode == 0, p.stderr
     assert digest(path) == before
     assert len(grids(tmp_path / "run.xmf")["balls"]) == 6
@@ -286,29 +278,29 @@ def test_export_of_a_killed_run(tmp_path):
 
 
 # -- bad input: a clear error naming the argument, nothing written or changed ---------------
-def test_bad_input(tmp_path, run_file):
-    p = warpmill("export", tmp_path / "nope.h5", "--xdmf")
+def test_bad_input(run_cli, tmp_path, run_file):
+    p = run_cli("export", tmp_path / "nope.h5", "--xdmf")
     assert p.returncode == 2 and f"{tmp_path / 'nope.h5'}: no such file" in p.stderr
     assert list(tmp_path.iterdir()) == []
     text = tmp_path / "notes.h5"
     text.write_text("not hdf5")
-    p = warpmill("export", text, "--xdmf")
+    p = run_cli("export", text, "--xdmf")
     assert p.returncode == 2 and f"{text}: not an HDF5 file" in p.stderr
     other = tmp_path / "other.h5"
     with h5py.File(other, "w") as f:
         f["x"] = np.arange(3)
-    p = warpmill("export", other, "--vtk", tmp_path / "v")
+    p = run_cli("export", other, "--vtk", tmp_path / "v")
     assert p.returncode == 2 and f"{other}: not a warpmill run file" in p.stderr
     empty = tmp_path / "empty.h5"
     synthetic(empty, {}, n_frames=0)
-    p = warpmill("export", empty, "--xdmf")
+    p = run_cli("export", empty, "--xdmf")
     assert p.returncode == 2 and "has no frames" in p.stderr
-    p = warpmill("export", run_file)
+    p = run_cli("export", run_file)
     assert p.returncode == 2 and "--xdmf" in p.stderr and "--vtk" in p.stderr
     assert sorted(x.name for x in tmp_path.iterdir()) == ["empty.h5", "notes.h5", "other.h5"]
 
 
-def test_existing_outputs_are_refused(tmp_path, run_file):
+def test_existing_outputs_are_refused(run_cli, tmp_path, run_file):
     run = tmp_path / "run.h5"
     run.write_bytes(run_file.read_bytes())
     old = tmp_path / "vtk"
@@ -317,17 +309,17 @@ def test_existing_outputs_are_refused(tmp_path, run_file):
     (old / "run.pvd").write_text("an older export")
     xmf = tmp_path / "run.xmf"
     xmf.write_text("my own file")
-    p = warpmill("export", run, "--vtk", old)
+    p = run_cli("export", run, "--vtk", old)
     assert p.returncode == 2 and f"--vtk {old}: directory exists and is not empty" in p.stderr
-    p = warpmill("export", run, "--xdmf", "--vtk", tmp_path / "new")
+    p = run_cli("export", run, "--xdmf", "--vtk", tmp_path / "new")
     assert p.returncode == 2 and f"--xdmf {xmf}: exists" in p.stderr and "--overwrite" in p.stderr
     assert xmf.read_text() == "my own file" and not (tmp_path / "new").exists()  # checked before writing
     assert (old / "run.pvd").read_text() == "an older export"
     (tmp_path / "run4.xmf").write_text("mine")
-    p = warpmill("run", *SHORT, "--out", tmp_path / "run4.h5")
+    p = run_cli("run", *SHORT, "--out", tmp_path / "run4.h5")
     assert p.returncode == 2 and "run4.xmf: exists" in p.stderr and not (tmp_path / "run4.h5").exists()
     assert (tmp_path / "run4.xmf").read_text() == "mine"
-    p = warpmill("export", run, "--xdmf", "--vtk", old, "--overwrite")
+    p = run_cli("export", run, "--xdmf", "--vtk", old, "--overwrite")
     assert p.returncode == 0, p.stderr
     assert (old / "mine.txt").read_text() == "keep me" and "balls_00000.vtu" in (old / "run.pvd").read_text()
     assert len(grids(xmf)["balls"]) == len(frames(run)["time"])

@@ -1,9 +1,6 @@
 """Stability: a step above the limit is refused, or, when forced, watched and stopped
 with a message naming the cause and the step to use, the data written until then intact."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
@@ -29,12 +26,11 @@ def test_forced_unstable_step_is_stopped_with_cause():
         run(s)
 
 
-def test_forced_unstable_cli_keeps_the_file(tmp_path):
+def test_forced_unstable_cli_keeps_the_file(run_cli, tmp_path):
     tc = scene("2d").contact_time()
     out = tmp_path / "u.h5"
-    p = subprocess.run([sys.executable, "-m", "warpmill.cli", "run", "--no-progress", "--out", str(out),
-                        "--set", f"time.dt={1.5 * tc}", "--set", "time.force_dt=true", "--set", "time.settle=0.3"],
-                       capture_output=True, text=True, timeout=300)
+    p = run_cli("run", "--no-progress", "--out", out, "--set", f"time.dt={1.5 * tc}", "--set", "time.force_dt=true",
+                "--set", "time.settle=0.3")
     assert p.returncode == 3, p.stderr
     assert "unstable" in p.stderr and "t_c/10" in p.stderr
     data = read_run(out)

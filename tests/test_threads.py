@@ -9,9 +9,6 @@ test process the kernels may already have been called.
 """
 
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -47,13 +44,11 @@ def test_run_one_and_two_threads_are_bit_identical(dim):
 
 
 @pytest.mark.parametrize("dim", DIMS)
-def test_cli_two_threads_runs_and_matches_one_thread(dim, tmp_path):
+def test_cli_two_threads_runs_and_matches_one_thread(run_cli, dim, tmp_path):
     sets = [f"domain.dimension={dim}", "run.threads=2"]
     sets += [f"{k}={'true' if v is True else v}" for k, v in SHORT.items()]
-    cmd = [sys.executable, "-m", "warpmill.cli", "run", "--json", "--no-progress", "--out", str(tmp_path / "r.h5")]
-    for s in sets:
-        cmd += ["--set", s]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    options = [a for s in sets for a in ("--set", s)]
+    proc = run_cli("run", "--json", "--no-progress", "--out", tmp_path / "r.h5", *options)
     assert proc.returncode == 0, f"exit {proc.returncode}: {proc.stderr[-2000:]}"
     got = json.loads(proc.stdout)
     assert got["threads"] == 2
