@@ -22,7 +22,9 @@ settling (closing the settling interval) and one at the end when the last interv
 (time.revolutions) and its own end step ``settle_steps + steps(revolutions * period, dt)``.  A
 batch turns every world as long as its longest budget (``rotation_steps`` = the largest);
 what a world records after its own end step is not part of its run (the sweep's files leave
-it out, the steady window ends before it).  The sweep batches only worlds with equal end steps.
+it out, the steady window ends before it), and ``warpmill.run.run`` stops stepping it there
+(``Simulation.set_active_worlds``) once the worlds after it are done too: the sweep orders
+a batch by end step, longest first, so no world is stepped past its end.
 
 **A still mill** (mill.speed_percent_critical = 0 or mill.speed_rpm = 0) has no revolution: its
 "revolution" is the period of the same mill at 100 % critical speed, T_c = 60 / N_c =
@@ -205,14 +207,21 @@ def plan(scenes: Scene | list, dt: float | None = None) -> StepPlan:
 
 def batch_key(scene: Scene) -> tuple:
     """Scenes with equal keys can run as one batch and each give what it gives alone: the
-    ``SHARED`` fields, the time step, and the same end step (no world stepped past its own end;
-    None where the plan refuses the scene: its run fails with the plan's message)."""
+    ``SHARED`` fields and the time step.  Their end steps may differ: ``warpmill.run.run``
+    retires each world at its own end (the sweep orders a batch longest run first), so
+    mills of one ball size at any speed and lifter share a batch (None where the plan
+    refuses the scene: its run fails with the plan's message)."""
     try:
-        end = plan(scene).worlds[0].end_step
+        plan(scene)
     except SceneError:
-        end = None
-    return (*(repr(get_field(scene, k)) for k in SHARED), repr(scene.time_step()), end)
+        return None
+    return (*(repr(get_field(scene, k)) for k in SHARED), repr(scene.time_step()))
 
 
-__all__ = ["SHARED", "KERNEL_SHARED", "StepPlan", "WorldPlan", "plan", "batch_key", "check_batch", "steps",
+def end_step(scene: Scene) -> int:
+    """The step at which the scene's own run ends (settling and its revolutions)."""
+    return plan(scene).worlds[0].end_step
+
+
+__all__ = ["SHARED", "KERNEL_SHARED", "StepPlan", "WorldPlan", "plan", "batch_key", "end_step", "check_batch", "steps",
            "interval_steps", "revolution_period"]

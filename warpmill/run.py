@@ -107,15 +107,20 @@ class Probe:
 
 def steady_state(series: dict, w: int, start_rev: float, end_rev: float) -> dict:
     """Means of the three power routes over revolutions [start, end) of world w,
-    with standard errors from the per-revolution means."""
+    with standard errors from the per-revolution means.  Each sample stands for the interval
+    since the one before (torque and dissipation are integrals over it), so the means are
+    weighted by interval length: an interval cut short (at the end of a run, or where a
+    world of a batch retires) counts for its length."""
     rev = series["revolution"][:, w]
     sel = (rev > start_rev) & (rev <= end_rev + 1e-9)
     out = {"n_samples": int(sel.sum())}
+    t = np.asarray(series["time"], dtype=float)
+    span = np.diff(t, prepend=t[0] - (t[1] - t[0] if len(t) > 1 else 1.0))[sel]
     blocks = np.floor(rev[sel] - start_rev).astype(int)
     for key in ("power_torque", "power_balance", "power_dissipation", "torque"):
         vals = series[key][sel, w]
-        out[key] = float(vals.mean()) if len(vals) else float("nan")
-        means = [vals[blocks == b].mean() for b in np.unique(blocks)] if len(vals) else []
+        out[key] = float(np.average(vals, weights=span)) if len(vals) else float("nan")
+        means = [np.average(vals[blocks == b], weights=span[blocks == b]) for b in np.unique(blocks)] if len(vals) else []
         out[key + "_stderr"] = float(np.std(means, ddof=1) / math.sqrt(len(means))) if len(means) > 1 else float("nan")
     return out
 
@@ -172,8 +177,13 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
             sim.step(chunk)
             done += chunk
             k = sim.step_index - k0
+            retiring = bool(retire) and retire[0][0] <= k
             while retire and retire[0][0] <= k:
                 sim.set_active_worlds(retire.pop(0)[1])
+            if retiring and not steps_plan.is_sample(k):
+                row = probe.sample()  # the retired world's last interval ends here
+                if writer is not None:
+                    writer.append_series(row)
             sampled = steps_plan.is_sample(k)
             if sampled:
                 row = probe.sample()

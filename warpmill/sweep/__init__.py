@@ -32,13 +32,13 @@ reported in the index with status "failed" and their error; the other runs go on
 **Batching.** Small mills (at most ``SMALL_MILL_BALLS`` balls) that can share an engine
 -- the same ``warpmill.plan.SHARED`` fields (dimension, precision, integrator, gravity,
 event recording, device, threads, settling time, sample and frame intervals) and
-``Scene.time_step()`` -- and that run the same number of steps (``batch_key``, from
-``warpmill.plan``: a batch steps every world as long as its longest one, so mixing lengths
-would only waste steps and add samples past a world's end) are run as one batch of
-worlds in the engine (``warpmill.run.run(list_of_scenes)``), at most ``batch`` worlds
-per batch, and fewer when that would leave workers idle.  A still mill (0 % critical)
+``Scene.time_step()`` (``batch_key``, from ``warpmill.plan``), at any speed, lifter or
+length of run, are run as one batch of worlds in the engine
+(``warpmill.run.run(list_of_scenes)``), ordered longest run first: each world stops being
+stepped at its own end (``warpmill.run.retirements``), so no step is wasted on a finished
+mill; at most ``batch`` worlds per batch, and fewer when that would leave workers idle.  A still mill (0 % critical)
 runs for its revolutions counted in periods at critical speed (``warpmill.plan``).
-Seeds, liner profiles and materials of one mill speed batch together.  Worlds of a
+Speeds, seeds, liner profiles and materials of one ball size batch together.  Worlds of a
 batch are independent; each world's file holds its own balls (``ball_world == w``),
 samples, frames and events, so it equals the file of a single run of that scene:
 exactly in float64; in float32 to round-off that the charge's chaotic motion grows

@@ -12,7 +12,7 @@ import uuid
 
 import numpy as np
 
-from ..plan import batch_key
+from ..plan import batch_key, end_step
 from ..scene import SceneError
 from ..scene_rules import get_field, parse_value
 from .common import FAIL_ENV, SMALL_MILL_BALLS, SweepError
@@ -24,15 +24,17 @@ from .worker import _error_text, local_gpu_count, run_batch
 # ----------------------------------------------------------------------------- planning
 def plan_batches(items, batch: int = 16, n_workers: int = 1) -> list[list]:
     """Group items (objects with .scene and .n_balls) into batches: small mills with equal
-    ``batch_key``, at most ``batch`` per batch, in near-equal chunks; batches are split
+    ``batch_key``, runs of like length together (longest first), at most ``batch`` per
+    batch, in near-equal chunks; batches are split
     further while there are fewer of them than workers.  Large mills run alone."""
     groups: dict = {}
     out = []
     for it in items:
-        if it.n_balls > SMALL_MILL_BALLS or batch <= 1:
+        key = batch_key(it.scene)
+        if it.n_balls > SMALL_MILL_BALLS or batch <= 1 or key is None:
             out.append([it])
         else:
-            groups.setdefault(batch_key(it.scene), []).append(it)
+            groups.setdefault(key, []).append(it)
 
     def chunks(its, k):
         q, r = divmod(len(its), k)
@@ -40,6 +42,7 @@ def plan_batches(items, batch: int = 16, n_workers: int = 1) -> list[list]:
         return [its[a:b] for a, b in zip(cuts[:-1], cuts[1:])]
 
     for its in groups.values():
+        its.sort(key=lambda it: -end_step(it.scene))  # runs of like length share a batch
         out.extend(chunks(its, math.ceil(len(its) / batch)))
     while len(out) < n_workers:
         big = max(range(len(out)), key=lambda i: len(out[i]), default=None)

@@ -243,6 +243,9 @@ def _run_worlds(todo, device, run_device, worker, attempt, t0):
     from ..engine import Simulation
     from ..run import SERIES, run
 
+    from ..plan import end_step
+
+    todo = sorted(todo, key=lambda r: -end_step(r["scene"]))  # longest first: finished worlds retire
     scenes = []
     for r in todo:
         s = r["scene"]
