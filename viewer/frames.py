@@ -30,6 +30,7 @@ import numpy as np
 
 from warpmill.fill import slice_thickness
 from warpmill.geometry import build_liner
+from warpmill.physics import STANDARD_GRAVITY
 from warpmill.plan import plan as make_plan
 from warpmill.scene import Scene, SceneError
 
@@ -79,7 +80,7 @@ class MillInfo:
     speed_scale: float = 1.0
     """Top of the speed colour ramp [m/s] (viewer/style.py)."""
     frame_interval: float = 0.02
-    gravity: float = 9.81
+    gravity: float = STANDARD_GRAVITY
 
     def __post_init__(self):
         d = np.round(2.0 * np.asarray(self.radii, float), 9)

@@ -256,7 +256,7 @@ def incline(steps_per_contact, integrator="verlet", precision="float32", *, tilt
             fit_from=0.02, diameter=0.03):
     """A disc released at rest (at its static overlap) on a floor tilted ``tilt`` deg: the fitted
     downhill acceleration against the analytic rolling or sliding value (2D disc: k = 1/2)."""
-    g, k_rot = 9.81, 0.5
+    g, k_rot = physics.STANDARD_GRAVITY, 0.5  # the scene's gravity; a disc's I = 1/2 m r^2
     th = math.radians(tilt)
     c, sn = math.cos(th), math.sin(th)
     box = (np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]]) @ np.array([[c, sn], [-sn, c]])).tolist()

@@ -26,7 +26,7 @@ def slice_thickness(scene: Scene) -> float:
     if dim == "3d":
         return scene.mill.length
     if dim == "slab":
-        return scene.domain.slab_thickness or 3.0 * scene.max_diameter()
+        return scene.slab_thickness()
     return scene.max_diameter()
 
 

@@ -22,7 +22,12 @@ import math
 import numpy as np
 
 SPEED_FACTOR = 3.0
+"""Margin of the speed guard over v_max: a physical run never comes near it (v_max already
+bounds the tip speed plus a full fall), a blow-up passes it within a sample."""
 ENERGY_FACTOR = 4.0
+"""Margin of the energy guard over 1/2 M v_max^2, the most the charge could hold moving as a whole."""
+SPEED_FLOOR = 1e-3
+"""m/s added to v_max, so that a still mill without gravity (v_max = 0) still lets balls move slowly."""
 
 
 class InstabilityError(RuntimeError):
@@ -58,7 +63,7 @@ def check(sim, state=None) -> None:
                                f"{outer[i]:.4g} m); " + _advice(sim))
     g = -m.gravity[1]
     omega = np.abs(np.array([s.omega() for s in m.scenes]))
-    v_max = omega * outer.max() + math.sqrt(2 * g * 2 * outer.max()) + 1e-3
+    v_max = omega * outer.max() + math.sqrt(2 * g * 2 * outer.max()) + SPEED_FLOOR
     speed = np.linalg.norm(v, axis=1)
     lim = SPEED_FACTOR * v_max[m.ball_world]
     fast = speed > lim

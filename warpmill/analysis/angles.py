@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..physics import STANDARD_GRAVITY
+
 
 def sense(direction: str) -> int:
     """+1 for "cw", -1 for "ccw" (the x mirror that makes a mill cw-equivalent)."""
@@ -151,7 +153,8 @@ def bins_to_deg(pos_bins: float, n_bins: int) -> float:
 
 
 # ---------------------------------------------------------------------------- kinematics
-def flight_intervals(positions, velocities, time, gravity: float = 9.81, acc_tol: float = 0.2) -> np.ndarray:
+def flight_intervals(positions, velocities, time, gravity: float = STANDARD_GRAVITY,
+                     acc_tol: float = 0.2) -> np.ndarray:
     """Free flight between consecutive frames: bool (F-1, N); interval j is frames j -> j+1.
 
     Cross-section components only (an axial wrap of a periodic slab cannot spoil it).

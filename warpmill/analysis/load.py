@@ -145,7 +145,7 @@ def _toe_shoulder_of(pa: np.ndarray, pb: np.ndarray, smooth: int, gap: int) -> t
 
 
 def impact_toe(positions, velocities, radii, mill_radius, inner_radius, direction, time, *,
-               gravity=9.81, band=1.5, v_min=None, acc_tol=0.2, min_flight=2) -> dict:
+               gravity=STANDARD_GRAVITY, band=1.5, v_min=None, acc_tol=0.2, min_flight=2) -> dict:
     """Landing points of cataracting balls on the outer annulus (rho >= R_in - band d).
 
     A landing of ball i between frames k and k+1: rho_k < R_ann <= rho_{k+1}, the ball was in free
@@ -193,7 +193,7 @@ def impact_toe(positions, velocities, radii, mill_radius, inner_radius, directio
 
 
 def shoulder_toe(positions, velocities, radii, mill_radius, inner_radius=None, omega=1.0, direction="cw", *,
-                 revolution=None, time=None, gravity=9.81, band=1.5, bound_fraction=0.5, bin_deg=0.5,
+                 revolution=None, time=None, gravity=STANDARD_GRAVITY, band=1.5, bound_fraction=0.5, bin_deg=0.5,
                  v_min=None, acc_tol=0.2, gap_balls=2.0) -> dict:
     """Shoulder, bulk toe and impact toe [deg] with their spreads.
 
@@ -337,7 +337,7 @@ def dynamic_angle_of_repose(positions, radii, mill_radius, toe_deg, shoulder_deg
 
 # ---------------------------------------------------------------------------- 5. regimes
 def regime_fractions(positions, velocities, radii, mill_radius, omega, direction="cw", *, time,
-                     corotate_tol=0.05, bound_fraction=0.5, gravity=9.81, acc_tol=0.2) -> dict:
+                     corotate_tol=0.05, bound_fraction=0.5, gravity=STANDARD_GRAVITY, acc_tol=0.2) -> dict:
     """Fractions of the charge (over balls and frames) in each motion regime, by priority
     (``radii`` and ``mill_radius`` are taken for a signature like the other functions'):
 
@@ -446,7 +446,7 @@ def analyse_run(run_dict: dict, world: int = 0, start_rev: float = 2, end_rev: f
     idx = np.flatnonzero(steady)
     x, v, ts, rs = pos[idx], vel[idx], t[idx], rev[idx]
     r_in = _inner_radius(scene, model, world, radius)
-    g = float(_sget(scene, "mill.gravity", 9.81))
+    g = float(_sget(scene, "mill.gravity", STANDARD_GRAVITY))
     reg = regime_fractions(x, v, radii, radius, w, direction, time=ts, gravity=g)
     st = shoulder_toe(x, v, radii, radius, r_in, w, direction, revolution=rs, time=ts, gravity=g)
     rep = dynamic_angle_of_repose(x, radii, radius, st["toe_deg"], st["shoulder_deg"], direction,
