@@ -35,6 +35,9 @@ def _quiet_config(wp) -> None:
     if hasattr(wp, "LOG_WARNING") and hasattr(wp.config, "log_level"):
         wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     wp.config.quiet = True
+    # warpmill never differentiates through a step: building no adjoint code halves the
+    # compile time of a kernel variant (3d reference with events: 13.1 -> 5.9 s, 2 cores)
+    wp.config.enable_backward = False
 
 
 def _initialised(wp) -> bool:
