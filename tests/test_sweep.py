@@ -163,12 +163,13 @@ def test_two_run_sweep_on_local_cluster(tmp_path):
     assert [r["status"] for r in index_rows(tmp_path)] == ["complete", "complete"]
 
 
-def test_failing_runs_are_retried_and_reported(tmp_path, monkeypatch):
+@pytest.mark.parametrize("workers", [1, 2])  # 1: in this process, without Dask; 2: a local Dask cluster
+def test_failing_runs_are_retried_and_reported(tmp_path, monkeypatch, workers):
     scenes = expand_grid(tiny(), {"mill.speed_percent_critical": [50, 60, 70]})
     flaky = run_id(scenes[1])
     # 50 % always fails; the 60 % run fails on its first attempt only
     monkeypatch.setenv(sweep.FAIL_ENV, f"mill.speed_percent_critical=50; {flaky[:8]}@1")
-    rows = run_sweep(scenes, tmp_path, workers=2, batch=16, retries=2, progress=False)
+    rows = run_sweep(scenes, tmp_path, workers=workers, batch=16, retries=2, progress=False)
     assert (rows.done, rows.failed) == (2, 1)
     idx = {r["mill.speed_percent_critical"]: r for r in index_rows(tmp_path)}
     bad, ok, good = idx["50.0"], idx["60.0"], idx["70.0"]

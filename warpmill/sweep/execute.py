@@ -87,7 +87,8 @@ def run_sweep(scenes, outdir, scheduler=None, workers=None, batch=16, retries=2,
 
     scheduler: None (a LocalCluster of processes on this machine) or a Dask scheduler
     address ("tcp://host:port"), or a ``distributed.Client``; workers: processes of the
-    local cluster (default: the number of cores; one per GPU for a CUDA sweep); batch:
+    local cluster (default: the number of cores; one per GPU for a CUDA sweep; one worker,
+    and so a CUDA sweep on a one-GPU machine, runs in this process, without Dask); batch:
     most worlds per batch; retries: extra attempts of a failed run; progress: a tqdm bar
     over runs on stderr; keys: the grid keys for the index columns (default: the
     settings that differ between the scenes)."""
@@ -156,6 +157,64 @@ def run_sweep(scenes, outdir, scheduler=None, workers=None, batch=16, retries=2,
 
 def _execute(pending, scheduler, workers, batch, retries, progress, n_gpus, fake, cuda, fail_rules, save,
              total, skipped):
+    """Run the pending points: in this process when one local worker is asked for or one GPU
+    is used (``workers=1``, or a CUDA sweep on a machine with one GPU: Dask only adds start-up
+    and transfers there), else on Dask (a LocalCluster, or the given scheduler)."""
+    n_local = int(workers) if workers else (os.cpu_count() or 1)
+    if cuda:
+        n_local = min(n_local, n_gpus) if workers else n_gpus
+    by_id = {p.id: p for p in pending}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, initial=skipped, unit="run", desc="warpmill sweep", file=sys.stderr,
+                   dynamic_ncols=sys.stderr.isatty(), mininterval=0.2 if sys.stderr.isatty() else 5.0)
+
+    def spec_of(batch_pts):
+        for p in batch_pts:
+            p.attempts += 1
+            p.row["attempts"] = p.attempts
+        return {"runs": [{"id": p.id, "scene": p.scene, "path": p.path,
+                          "fail": _injected(fail_rules, p, p.attempts)} for p in batch_pts],
+                "n_gpus": n_gpus if scheduler is None else 0, "fake_gpus": fake,
+                "attempt": max(p.attempts for p in batch_pts)}
+
+    def finish(results):
+        """Book a batch's results; returns the points to retry (world by world)."""
+        retry = []
+        for r in results:
+            p = by_id[r["id"]]
+            if r["status"] == "complete":
+                p.row["status"], p.row["error"] = "complete", ""
+                _fill_result(p.row, r["summary"])
+                if bar is not None:
+                    bar.update(1)
+            elif p.attempts <= retries:
+                p.row["error"] = r.get("error", "")
+                retry.append(p)
+            else:
+                p.row["status"], p.row["error"] = "failed", r.get("error", "")
+                p.row["device"] = r.get("device", p.row["device"])
+                if bar is not None:
+                    bar.update(1)
+        save()
+        return retry
+
+    try:
+        if scheduler is None and n_local == 1:
+            queue = plan_batches(pending, batch, 1)
+            while queue:
+                queue.extend([p] for p in finish(run_batch(spec_of(queue.pop(0)))))
+        else:
+            _execute_dask(pending, scheduler, n_local, batch, cuda, spec_of, finish)
+    finally:
+        if bar is not None:
+            bar.close()
+        save()
+
+
+def _execute_dask(pending, scheduler, n_local, batch, cuda, spec_of, finish):
     import logging
 
     from distributed import Client, LocalCluster, as_completed
@@ -163,12 +222,8 @@ def _execute(pending, scheduler, workers, batch, retries, progress, n_gpus, fake
     cluster = None
     own_client = True
     if scheduler is None:
-        n = int(workers) if workers else (os.cpu_count() or 1)
-        kw = {}
-        if cuda:
-            n = min(n, n_gpus) if workers else n_gpus
-            kw["resources"] = {"GPU": 1}
-        n = max(1, min(n, len(pending)))
+        kw = {"resources": {"GPU": 1}} if cuda else {}
+        n = max(1, min(n_local, len(pending)))
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                                silence_logs=logging.ERROR, **kw)
         client = Client(cluster)
@@ -185,23 +240,9 @@ def _execute(pending, scheduler, workers, batch, retries, progress, n_gpus, fake
         n_workers = max(1, len(info))
         if scheduler is not None:
             gpu_resource = cuda and any(w.get("resources", {}).get("GPU") for w in info.values())
-        by_id = {p.id: p for p in pending}
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=total, initial=skipped, unit="run", desc="warpmill sweep", file=sys.stderr,
-                       dynamic_ncols=sys.stderr.isatty(), mininterval=0.2 if sys.stderr.isatty() else 5.0)
 
         def submit(batch_pts, ac=None):
-            for p in batch_pts:
-                p.attempts += 1
-                p.row["attempts"] = p.attempts
-            spec = {"runs": [{"id": p.id, "scene": p.scene, "path": p.path,
-                              "fail": _injected(fail_rules, p, p.attempts)} for p in batch_pts],
-                    "n_gpus": n_gpus if scheduler is None else 0, "fake_gpus": fake,
-                    "attempt": max(p.attempts for p in batch_pts)}
-            fut = client.submit(run_batch, spec, pure=False, key=f"warpmill-batch-{uuid.uuid4().hex}",
+            fut = client.submit(run_batch, spec_of(batch_pts), pure=False, key=f"warpmill-batch-{uuid.uuid4().hex}",
                                 resources={"GPU": 1} if gpu_resource else None)
             fut.warpmill_ids = [p.id for p in batch_pts]
             if ac is not None:
@@ -212,34 +253,14 @@ def _execute(pending, scheduler, workers, batch, retries, progress, n_gpus, fake
         ac = as_completed(futs)
         try:
             for fut in ac:
-                ids = fut.warpmill_ids
                 try:
                     results = fut.result()
                 except Exception as e:  # noqa: BLE001  (a killed worker, a lost task, ...)
                     results = [{"id": i, "status": "failed", "error": _error_text(e), "summary": None}
-                               for i in ids]
-                retry = []
-                for r in results:
-                    p = by_id[r["id"]]
-                    if r["status"] == "complete":
-                        p.row["status"], p.row["error"] = "complete", ""
-                        _fill_result(p.row, r["summary"])
-                        if bar is not None:
-                            bar.update(1)
-                    elif p.attempts <= retries:
-                        p.row["error"] = r.get("error", "")
-                        retry.append(p)
-                    else:
-                        p.row["status"], p.row["error"] = "failed", r.get("error", "")
-                        p.row["device"] = r.get("device", p.row["device"])
-                        if bar is not None:
-                            bar.update(1)
-                for p in retry:  # a failed batch is retried world by world
+                               for i in fut.warpmill_ids]
+                for p in finish(results):  # a failed batch is retried world by world
                     submit([p], ac)
-                save()
         finally:
-            if bar is not None:
-                bar.close()
             for f in futs:
                 f.cancel()
     finally:
@@ -247,4 +268,3 @@ def _execute(pending, scheduler, workers, batch, retries, progress, n_gpus, fake
             client.close()
         if cluster is not None:
             cluster.close()
-        save()
