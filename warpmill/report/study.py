@@ -28,6 +28,11 @@ LIFTERS = ("45", "75", "90")
 QUICK_SPEEDS = (30, 65, 70, 75, 90)
 QUICK_DIM_SPEEDS = (30, 65, 90)
 QUICK_SIZES = (0.02, 0.03)
+CPU_BATCH = 16
+"""Most worlds in a batch on the CPU (batches spread over the local workers)."""
+GPU_BATCH = 256
+"""Most worlds in a batch on a GPU: one batch holds all mills of one ball size (36 in the
+full study), so the GPU steps them together instead of one small mill at a time."""
 QUICK_SETTINGS = ("time.revolutions=2", "time.steady_start_rev=0.5", "time.settle=0.25",
                   "time.steps_per_contact=20", "time.sample_interval=0.01")
 """Overrides of the reference scene in the quick study."""
@@ -67,7 +72,9 @@ def run_study(out_dir, quick: bool = False, sweep_dir=None, workers=None, device
     log(f"warpmill report: running the {'quick ' if quick else ''}reference study, {len(scenes)} runs into "
         f"{sweep_dir}")
     t0 = time.perf_counter()
-    res = run_sweep(scenes, sweep_dir, scheduler=scheduler, workers=workers, progress=progress,
+    # on a GPU all mills of one ball size (any speed and lifter) step as one batch
+    batch = GPU_BATCH if device and str(device).startswith("cuda") else CPU_BATCH
+    res = run_sweep(scenes, sweep_dir, scheduler=scheduler, workers=workers, progress=progress, batch=batch,
                     keys=["domain.dimension", "mill.speed_percent_critical", "liner.profile", "media.diameter"])
     wall = time.perf_counter() - t0
     n_workers = workers or os.cpu_count() or 1
