@@ -45,6 +45,8 @@ refuses any mix of ``SHARED`` or of time steps, with a message naming the field.
 from __future__ import annotations
 
 import math
+
+import numpy as np
 from dataclasses import dataclass
 
 from .scene import Scene, SceneError
@@ -80,6 +82,13 @@ def steps(duration: float, dt: float) -> int:
 def interval_steps(interval: float, dt: float) -> int:
     """A sample or frame interval in steps: round(interval / dt), at least 1."""
     return max(1, int(round(interval / dt)))
+
+
+def sample_spans(times) -> np.ndarray:
+    """The interval each sample stands for [s]: the time since the sample before (the first:
+    as long as the second)."""
+    t = np.asarray(times, dtype=float)
+    return np.diff(t, prepend=t[0] - (t[1] - t[0] if len(t) > 1 else 1.0))
 
 
 def check_batch(scenes, fields=tuple(SHARED), time_step: bool = True) -> None:
@@ -223,5 +232,5 @@ def end_step(scene: Scene) -> int:
     return plan(scene).worlds[0].end_step
 
 
-__all__ = ["SHARED", "KERNEL_SHARED", "StepPlan", "WorldPlan", "plan", "batch_key", "end_step", "check_batch", "steps",
+__all__ = ["sample_spans", "SHARED", "KERNEL_SHARED", "StepPlan", "WorldPlan", "plan", "batch_key", "end_step", "check_batch", "steps",
            "interval_steps", "revolution_period"]

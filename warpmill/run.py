@@ -28,6 +28,7 @@ import numpy as np
 from . import guards
 from .engine import Simulation
 from .plan import plan as make_plan
+from .plan import sample_spans
 from .scene import Scene
 
 SERIES = (
@@ -114,8 +115,7 @@ def steady_state(series: dict, w: int, start_rev: float, end_rev: float) -> dict
     rev = series["revolution"][:, w]
     sel = (rev > start_rev) & (rev <= end_rev + 1e-9)
     out = {"n_samples": int(sel.sum())}
-    t = np.asarray(series["time"], dtype=float)
-    span = np.diff(t, prepend=t[0] - (t[1] - t[0] if len(t) > 1 else 1.0))[sel]
+    span = sample_spans(series["time"])[sel]
     blocks = np.floor(rev[sel] - start_rev).astype(int)
     for key in ("power_torque", "power_balance", "power_dissipation", "torque"):
         vals = series[key][sel, w]

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..plan import sample_spans
 from ..scene import PROFILES, Scene, SceneError, flatten
 
 try:
@@ -377,8 +378,14 @@ def torque_arm(run: RunInfo) -> dict:
         alpha = math.atan2(-sgn * x, -y)
         return w * mass * g * r_c * math.sin(alpha) * scale, r_c, math.degrees(alpha)
 
-    per = [est(cx[sel][blocks == k].mean(), cy[sel][blocks == k].mean())[0] for k in np.unique(blocks)]
-    p, r_c, alpha = est(cx[sel].mean(), cy[sel].mean())
+    span = sample_spans(s["time"])[sel]  # weighted as the balance route's means (warpmill.run.steady_state)
+
+    def mean(v, keep):
+        return np.average(v[sel][keep], weights=span[keep])
+
+    per = [est(mean(cx, blocks == k), mean(cy, blocks == k))[0] for k in np.unique(blocks)]
+    every = np.ones(len(span), dtype=bool)
+    p, r_c, alpha = est(mean(cx, every), mean(cy, every))
     return {"power_W": p, "power_W_stderr": revolution_stderr(per), "r_c_m": r_c, "alpha_deg": alpha,
             "mass_kg": mass, "scale": scale}
 
