@@ -12,14 +12,11 @@ from __future__ import annotations
 
 import math
 import os
-import time
 from collections import Counter
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import warp as wp
 
-from warpmill.kernels.events import Event
 from warpmill.kernels.features import Features
 from warpmill.kernels.neighbors import make_neighbor_kernels
 from warpmill.kernels.step import make_step_kernel, tick
@@ -27,16 +24,11 @@ from warpmill.kernels.types import make_types
 
 from . import state as st
 from .device import init_warp
-from .schema import KIND_BALL_BALL, element_kind
+from .event_log import EventLog
+from .threads import Split
 from .model import Model, build_model
 from .scene import Scene
 
-
-_CALLED_ONCE: set = set()
-"""CPU kernels (by id) already run once in this process.  Warp's CPU backend JIT-links a
-kernel's code on its first call; two threads making that first call at once crash the
-process (SIGSEGV in the worker, seen on the slab step kernel).  The first call of every
-kernel is therefore made from one thread, both halves in turn; later calls run in parallel."""
 
 DRAIN_EVERY = 8
 """Steps between two drains of the ended-event buffer (at least the flag-check interval):
@@ -126,12 +118,10 @@ class Simulation:
         elif threads == 0:
             threads = 2 if (n >= TWO_THREAD_MIN_BALLS and (os.cpu_count() or 1) >= 2) else 1
         self.threads = int(threads)
-        self._pool = ThreadPoolExecutor(1) if self.threads == 2 else None
+        self.split = Split(self.threads, n)
+        """Where two CPU threads split the balls (warpmill/threads.py)."""
         self.n_active = n
         """Balls stepped: those of the active worlds, 0 .. n_active - 1 (``set_active_worlds``)."""
-        self.split_at = n // 2
-        """First ball of the second thread's range (moved to halve the work at each rebuild)."""
-        self._half_times = np.zeros(2)
         self.dt = m.dt
         self.step_index = 0
 
@@ -140,7 +130,7 @@ class Simulation:
         T = self.types = make_types(self.features)
         self.omega_np = np.zeros(m.n_worlds)  # mills start at rest (settling)
         self.theta0_np = np.zeros(m.n_worlds)
-        self.dmodel = self._device_model(T)
+        self.dmodel = st.device_model(T, m, self.omega_np, self.theta0_np, ft, v3, dev)
         """The model on the device (``kernels/types.py`` Model)."""
         self.gravity = self.dmodel.gravity
         self.world_origin = wp.array(m.world_origin, dtype=wp.vec3, device=dev)
@@ -166,8 +156,8 @@ class Simulation:
         self.acc = st.new_accumulators(T, ft, n, dev)
         """Accumulators, flags and the ended-event buffer (Accumulators)."""
         self.drain_every = DRAIN_EVERY
+        self.event_log = EventLog(self)
         self._size_event_buffer()
-        self.events: list[np.ndarray] = []
         self.n_rebuilds = 0
         self.launch_counts = Counter()
         self.n_slot_overflows = 0
@@ -209,37 +199,6 @@ class Simulation:
                     raise ValueError(f"positions: balls overlap by {100 * worst:.3g} % of a diameter "
                                      "(allowed 1 %); move them apart or pass overlaps='resolve'")
                 self.relax_overlaps()
-
-    def _device_model(self, T):
-        m = self.model
-        ft, v3, dev = self.float_t, self.vec3, self.device
-
-        def arr(a, dtype):
-            return wp.array(np.ascontiguousarray(a), dtype=dtype, device=dev)
-
-        d = T.Model()
-        d.dt = ft(m.dt)
-        d.gravity = v3(*m.gravity)
-        d.radius = arr(m.radius, ft)
-        d.mass = arr(m.mass, ft)
-        d.inv_mass = arr(1.0 / m.mass, ft)
-        d.inv_inertia = arr(1.0 / m.inertia, ft)
-        d.ball_world = arr(m.ball_world.astype(np.int32), wp.int32)
-        d.world_omega = arr(self.omega_np, wp.float64)
-        d.world_theta0 = arr(self.theta0_np, wp.float64)
-        d.world_shell_r = arr(m.world_shell_r, ft)
-        d.world_inner_r = arr(m.world_inner_r, ft)
-        d.world_length = arr(m.world_length, ft)
-        mats = np.zeros(len(m.mat), dtype=T.Material.numpy_dtype())
-        for k, name in enumerate(("k_n", "k_s", "zeta", "mu", "clip")):
-            mats[name] = m.mat[:, k]
-        d.material = wp.array(mats, dtype=T.Material, device=dev)
-        d.seg_a = arr(m.seg_a if len(m.seg_a) else np.zeros((1, 3)), v3)
-        d.seg_b = arr(m.seg_b if len(m.seg_b) else np.ones((1, 3)), v3)
-        d.seg_start = arr(m.seg_start, wp.int32)
-        d.pts = arr(m.pts if len(m.pts) else np.zeros((1, 3)), v3)
-        d.pt_start = arr(m.pt_start, wp.int32)
-        return d
 
     # ------------------------------------------------------------------ read-out of the list
     def neighbor_pairs(self) -> tuple[np.ndarray, np.ndarray]:
@@ -332,113 +291,21 @@ class Simulation:
 
     # ------------------------------------------------------------------ events
     def _size_event_buffer(self):
-        """Room for every event the slots can end between two drains: a slot ends at
-        most one event per two steps, so the buffer cannot overflow."""
-        if not self.features.events:
-            return
-        n = self.model.n_balls
-        per_thread = n * (self.nbr_cap + self.n_slots) * ((self.drain_every + 1) // 2 + 1)
-        if self.acc.ev_buf.shape[1] < per_thread:
-            self.drain_events()
-            self.acc.ev_buf = wp.zeros((2, per_thread), dtype=Event, device=self.device)
+        if self.features.events and self.event_log.size_buffer():
             self._forget_launches()
 
     def drain_events(self):
-        """Move the events ended since the last drain to ``self.events``."""
-        if not self.features.events:
-            return
-        counts = self.acc.ev_count.numpy()
-        if counts.any():
-            cap = self.acc.ev_buf.shape[1]
-            if counts.max() > cap:  # cannot happen by the sizing above; never drop silently
-                raise RuntimeError(f"collision event buffer overflow ({counts.max()} > {cap})")
-            buf = self.acc.ev_buf.numpy()
-            self.events.extend(buf[s, : counts[s]].copy() for s in range(2) if counts[s])
-            self.acc.ev_count.zero_()
+        """Move the events ended since the last drain to the host (``take_events`` returns them)."""
+        if self.features.events:
+            self.event_log.drain()
 
     def take_events(self, close_open: bool = False) -> np.ndarray:
-        """Events recorded so far (structured array: kind, world, i, j, t0, t1, e_imp,
-        dn, dt), then cleared.  ``close_open`` also returns the events still open now,
-        with t1 = now and the dissipation so far (so totals balance)."""
-        self.drain_events()
-        out = list(self.events)
-        self.events = []
-        if close_open and self.features.events:
-            out.append(self.open_events())
-        if not out:
-            return np.zeros(0, dtype=Event.numpy_dtype())
-        return np.concatenate(out)
-
-    def open_events(self) -> np.ndarray:
-        """The events in progress (not removed), closed at the current time."""
-        def rows(kind, ii, jj, state, kk):
-            ev = np.zeros(len(ii), dtype=Event.numpy_dtype())
-            ev["kind"], ev["i"], ev["j"] = kind, ii, jj
-            for f in ("t0", "e_imp", "dn", "dt"):
-                ev[f] = state[f][ii, kk]
-            return ev
-
-        na = self.n_active  # a retired world's events were closed when it retired
-        lst = self.lists[self.nlist]
-        nb, sb = lst.nbr.numpy()[:na], lst.events.numpy()[:na]
-        live = np.arange(nb.shape[1])[None, :] < lst.count.numpy()[:na, None]
-        ii, kk = np.nonzero((sb["t0"] >= 0) & live)
-        ball = rows(KIND_BALL_BALL, ii, nb[ii, kk], sb, kk)
-        sw, ids = self.walls.events.numpy()[:na], self.walls.wall_id.numpy()[:na]
-        ii, kk = np.nonzero((ids >= 0) & (sw["t0"] >= 0))
-        elem = ids[ii, kk]
-        out = np.concatenate([ball, rows(element_kind(elem), ii, elem, sw, kk)])
-        out["world"] = self.ball_world_np[out["i"]]
-        out["t1"] = self.time
-        return out
+        """Events recorded so far (structured array: the columns of warpmill.schema.EVENT_FIELDS),
+        then cleared.  ``close_open`` also returns the events still open now, with t1 = now and
+        the dissipation so far (so totals balance)."""
+        return self.event_log.take(close_open and self.features.events)
 
     # ------------------------------------------------------------------ launches
-    def _split(self, fn, kernel, timed: bool = False):
-        """Run fn(offset, count, slot) over all balls, on one or two threads; ``kernel``:
-        the Warp kernel fn launches (its first call in the process runs on one thread).
-        Two threads split the balls at ``split_at``; ``timed``: the two halves' times feed
-        the balance (``_balance_split``)."""
-        n = self.n_active
-        if self.threads == 2 and n >= 2 and id(kernel) not in _CALLED_ONCE:
-            half = self.split_at
-            fn(0, half, 0)
-            fn(half, n - half, 1)
-            _CALLED_ONCE.add(id(kernel))
-        elif self.threads == 2 and n >= 2:
-            half = self.split_at
-            if timed:
-                def worker():
-                    t = time.perf_counter()
-                    fn(half, n - half, 1)
-                    return time.perf_counter() - t
-
-                fut = self._pool.submit(worker)
-                t0 = time.perf_counter()
-                fn(0, half, 0)
-                self._half_times += (time.perf_counter() - t0, fut.result())
-            else:
-                fut = self._pool.submit(fn, half, n - half, 1)
-                fn(0, half, 0)
-                fut.result()
-        else:
-            fn(0, n, 0)
-
-    def _balance_split(self):
-        """Move the two threads' split so that both take as long (from the halves' times
-        since the last rebuild, each half's cost spread evenly over its balls).  The work of
-        a ball is mostly its touching contacts, and a settled charge is dense at the bottom,
-        where the fill put the first balls: an even split by count gave one thread 60 % of
-        the step.  Results do not depend on the split (gather-only kernels)."""
-        n = self.n_active
-        t_a, t_b = self._half_times
-        if self.threads != 2 or n < 2 or t_a <= 0 or t_b <= 0:
-            return
-        half = self.split_at
-        goal = 0.5 * (t_a + t_b)
-        at = goal / (t_a / half) if t_a > goal else half + (goal - t_a) / (t_b / (n - half))
-        self.split_at = int(min(max(round(at), 1), n - 1))
-        self._half_times = np.zeros(2)
-
     def build_neighbors(self):
         """Rebuild the Verlet list from the current positions, carrying histories."""
         m = self.model
@@ -466,10 +333,10 @@ class Simulation:
                     self.launch_counts["build_list_brute"] += 1
                     wp.launch(self.k_build_brute, dim=cnt, device=self.device, inputs=[
                         off, self.dmodel, ft(m.skin), x, old, new, self.walls.x_build])
-            self._split(launch, kernel)
+            self.split.run(launch, kernel)
             max_count = int(new.count.numpy()[: self.n_active].max()) if self.n_active else 0
             if max_count <= self.nbr_cap:
-                self._balance_split()
+                self.split.balance()
                 break
             # overflow: grow both lists (the old keeps its rows), then build again
             self._grow_neighbors(max_count + 4)
@@ -575,7 +442,7 @@ class Simulation:
                 lst = self.nlist
                 if cpu:
                     self._clock_np[0] = self.step_index
-                self._split(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step, timed=True)
+                self.split.run(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step, timed=True)
                 if not cpu:
                     wp.launch(tick, dim=1, device=self.device, inputs=[self.clock])
                     self.launch_counts["tick"] += 1
@@ -622,21 +489,10 @@ class Simulation:
         if n_active > self.n_active:
             raise ValueError(f"active worlds = {k}: a retired world cannot come back")
         if self.features.events:
-            ev = self.open_events()
-            self.events.append(ev[ev["world"] >= k])
-            self._close_events_from(n_active)
+            self.event_log.retire(n_active)
         self.n_active = n_active
-        self.split_at = max(1, n_active // 2)
-        self._half_times = np.zeros(2)
+        self.split.reset(n_active)
         self._forget_launches()
-
-    def _close_events_from(self, first_ball: int):
-        """Mark the open events of balls first_ball .. n-1 closed (their rows were taken)."""
-        for arr in (self.lists[self.nlist].events, self.walls.events):
-            if arr.shape[0] == self.model.n_balls:
-                a = arr.numpy()
-                a["t0"][first_ball:] = -1.0
-                arr.assign(a)
 
     def set_omega(self, omega: np.ndarray | float):
         """Set the liner's angular velocity about +z [rad/s] per world, keeping the
@@ -700,6 +556,4 @@ class Simulation:
         return com / self.mass_world[:, None]
 
     def close(self):
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        self.split.close()

@@ -1,4 +1,5 @@
-"""Allocation and growth of the engine's evolving data (the structs of ``kernels/types.py``).
+"""The engine's data on the device (the structs of ``kernels/types.py``): the model, and the
+allocation and growth of the evolving data.
 
 ``State`` (positions, velocities, spins, forces), ``NeighborList`` (Verlet list
 with its tangential springs and open events), ``WallContacts`` (the liner
@@ -102,3 +103,34 @@ def new_accumulators(T: Types, float_t, n: int, device):
     acc.ev_buf = wp.zeros((2, 1), dtype=Event, device=device)
     acc.ev_count = wp.zeros(2, dtype=wp.int32, device=device)
     return acc
+
+
+def device_model(T: Types, m, omega, theta0, float_t, vec3, device):
+    """The Model struct on the device from the numpy model ``m`` (warpmill.model.Model), with
+    the liners' speeds ``omega`` [rad/s] and angles at step 0 ``theta0`` [rad] per world."""
+    def arr(a, dtype):
+        return wp.array(np.ascontiguousarray(a), dtype=dtype, device=device)
+
+    d = T.Model()
+    d.dt = float_t(m.dt)
+    d.gravity = vec3(*m.gravity)
+    d.radius = arr(m.radius, float_t)
+    d.mass = arr(m.mass, float_t)
+    d.inv_mass = arr(1.0 / m.mass, float_t)
+    d.inv_inertia = arr(1.0 / m.inertia, float_t)
+    d.ball_world = arr(m.ball_world.astype(np.int32), wp.int32)
+    d.world_omega = arr(omega, wp.float64)
+    d.world_theta0 = arr(theta0, wp.float64)
+    d.world_shell_r = arr(m.world_shell_r, float_t)
+    d.world_inner_r = arr(m.world_inner_r, float_t)
+    d.world_length = arr(m.world_length, float_t)
+    mats = np.zeros(len(m.mat), dtype=T.Material.numpy_dtype())
+    for k, name in enumerate(("k_n", "k_s", "zeta", "mu", "clip")):  # the columns of Model.mat
+        mats[name] = m.mat[:, k]
+    d.material = wp.array(mats, dtype=T.Material, device=device)
+    d.seg_a = arr(m.seg_a if len(m.seg_a) else np.zeros((1, 3)), vec3)
+    d.seg_b = arr(m.seg_b if len(m.seg_b) else np.ones((1, 3)), vec3)
+    d.seg_start = arr(m.seg_start, wp.int32)
+    d.pts = arr(m.pts if len(m.pts) else np.zeros((1, 3)), vec3)
+    d.pt_start = arr(m.pt_start, wp.int32)
+    return d
