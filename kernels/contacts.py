@@ -19,8 +19,6 @@ from typing import NamedTuple
 
 import warp as wp
 
-from warpmill.schema import ENDWALL0_ID, ENDWALL1_ID, FIRST_ELEMENT_ID, SHELL_ID  # noqa: F401
-
 from .features import Features
 from .law import make_law
 

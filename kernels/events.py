@@ -17,8 +17,7 @@ from typing import NamedTuple
 
 import warp as wp
 
-from warpmill.schema import (EVENT_FIELDS, FIRST_ELEMENT_ID, KIND_BALL_BALL, KIND_BALL_ENDWALL,  # noqa: F401
-                             KIND_BALL_LIFTER, KIND_BALL_SHELL, KIND_NAMES, SHELL_ID)
+from warpmill.schema import EVENT_FIELDS, FIRST_ELEMENT_ID, KIND_BALL_ENDWALL, KIND_BALL_LIFTER, KIND_BALL_SHELL, SHELL_ID
 
 _WARP_TYPES = {"i4": wp.int32, "f8": wp.float64}
 

@@ -23,7 +23,7 @@ import os
 import sys
 import tempfile
 
-from warpmill.cli_common import UserError, check_device, load_scene, quiet_warp
+from warpmill.cli_common import ProgressBar, UserError, check_device, load_scene, quiet_warp
 
 RUN_EXTENSIONS = (".h5", ".hdf5")
 
@@ -193,20 +193,8 @@ def cmd_render(args) -> int:
     try:
         source = _open_run(run_path)
         source.pdp = args.pdp
-        bar = None
-        if not args.no_progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=1, unit="frame", desc="warpmill render", file=sys.stderr,
-                       mininterval=0.1 if sys.stderr.isatty() else 5.0)
-
-            def progress(done, total):
-                if bar.total != total:
-                    bar.total = total
-                    bar.refresh()
-                bar.update(done - bar.n)
-        else:
-            progress = None
+        bar = None if args.no_progress else ProgressBar("warpmill render", unit="frame", unit_scale=False)
+        progress = bar
         try:
             res = render_run(source, args.out, width=width, height=height, fps=args.fps, speed=args.speed,
                              start=args.start, end=args.end, colouring=args.colour, pdp=args.pdp,

@@ -13,7 +13,6 @@ from __future__ import annotations
 import functools
 import inspect
 import os
-import sys
 
 from . import analysis as _analysis
 from .analysis import spectra as _spectra
@@ -151,15 +150,9 @@ def run(scene, out=None, *, overwrite: bool = False, progress=False):
                            sim.model.n_worlds, series_names=SERIES, overwrite=overwrite)
     bar = None
     if progress is True:
-        from tqdm import tqdm
+        from .cli_common import ProgressBar
 
-        bar = tqdm(total=1, unit="step", unit_scale=True, desc="warpmill run", file=sys.stderr)
-
-        def progress(done, total):
-            if bar.total != total:
-                bar.total = total
-                bar.refresh()
-            bar.update(done - bar.n)
+        bar = progress = ProgressBar("warpmill run")
     try:
         res = _run(scenes if len(scenes) > 1 else scenes[0], writer=writer, progress=progress or None, sim=sim)
     except BaseException as e:

@@ -40,7 +40,8 @@ import numpy as np
 
 from .guards import InstabilityError
 from .io import json_safe
-from .cli_common import SceneError, UserError, check_device, load_scene, print_error, quiet_warp, refuse_directory
+from .cli_common import (ProgressBar, SceneError, UserError, check_device, load_scene, print_error, quiet_warp,
+                         refuse_directory)
 
 ROUTES = (("power_torque", "torque route"), ("power_balance", "balance route"),
           ("power_dissipation", "dissipation route"))
@@ -178,22 +179,9 @@ def cmd_run(args) -> int:
 
         sim = Simulation(scene)
         writer = _make_writer(args, scene, sim, SERIES) if args.out else None
-        bar = progress = None
-        if not args.no_progress:
-            from tqdm import tqdm
-
-            tty = sys.stderr.isatty()
-            bar = tqdm(total=1, unit="step", unit_scale=True, desc="warpmill run", file=sys.stderr,
-                       dynamic_ncols=tty, mininterval=0.1 if tty else 5.0)
-
-            def progress(done, total):
-                if bar.total != total:
-                    bar.total = total
-                    bar.refresh()
-                bar.update(done - bar.n)
-
+        bar = None if args.no_progress else ProgressBar("warpmill run")
         try:
-            res = run(scene, writer=writer, progress=progress, sim=sim)
+            res = run(scene, writer=writer, progress=bar, sim=sim)
         except BaseException as e:
             if bar is not None:
                 bar.close()

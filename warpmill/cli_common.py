@@ -73,3 +73,24 @@ def check_device(scene: Scene) -> None:
 
 __all__ = ["EXIT_USER_ERROR", "SceneError", "UserError", "check_device", "load_scene", "print_error", "quiet_warp",
            "refuse_directory"]
+
+
+class ProgressBar:
+    """A tqdm bar on stderr fed by ``progress(done, total)`` callbacks (the total may change
+    as it goes): what ``run``, ``render`` and the API show on long work."""
+
+    def __init__(self, desc: str, unit: str = "step", unit_scale: bool = True):
+        from tqdm import tqdm
+
+        tty = sys.stderr.isatty()
+        self.bar = tqdm(total=1, unit=unit, unit_scale=unit_scale, desc=desc, file=sys.stderr,
+                        dynamic_ncols=tty, mininterval=0.1 if tty else 5.0)
+
+    def __call__(self, done, total):
+        if self.bar.total != total:
+            self.bar.total = total
+            self.bar.refresh()
+        self.bar.update(done - self.bar.n)
+
+    def close(self):
+        self.bar.close()
