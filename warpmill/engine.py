@@ -430,7 +430,9 @@ class Simulation:
         cpu = self.device.is_cpu
         done = 0
         while done < n_steps:
-            if self.graphs and self._since_check == 0 and n_steps - done >= self.check_every:
+            # a graph only after one plain step: every kernel is loaded before a capture
+            if self.graphs and self.launch_counts["step"] and self._since_check == 0 \
+                    and n_steps - done >= self.check_every:
                 if cpu:
                     self._clock_np[0] = self.step_index
                 wp.capture_launch(self._graph())
