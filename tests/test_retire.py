@@ -3,6 +3,7 @@ and each world ends exactly where it ends alone (float64; the oracle: the same s
 alone)."""
 
 import numpy as np
+import pytest
 
 from helpers import scene
 from warpmill.engine import Simulation
@@ -10,7 +11,8 @@ from warpmill.engine import Simulation
 SMALL = {"mill.radius": 0.1, "media.diameter": 0.02, "run.precision": "float64"}
 
 
-def test_run_retires_finished_worlds_and_each_ends_as_alone():
+@pytest.mark.parametrize("threads", [1, 2])
+def test_run_retires_finished_worlds_and_each_ends_as_alone(threads):
     """A batch of mills of different speeds, longest run first: each world stops being stepped
     at its own end (so no step is spent on a finished mill) and ends where it ends alone,
     with the same collision events."""
@@ -20,7 +22,7 @@ def test_run_retires_finished_worlds_and_each_ends_as_alone():
              "time.sample_interval": 0.005, "run.events": True}
     scenes = [scene("2d", **{**SMALL, **short, "mill.speed_percent_critical": p, "run.seed": k})
               for k, p in enumerate((50.0, 70.0, 90.0))]
-    sim = Simulation(scenes, threads=1)
+    sim = Simulation(scenes, threads=threads)
     res = run(scenes, sim=sim)
     bw = sim.model.ball_world
     assert sim.n_active == int(np.sum(bw == 0))  # only the longest is stepped at the end
