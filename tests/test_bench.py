@@ -49,3 +49,20 @@ def test_bench_cli_json_and_plot(monkeypatch, tmp_path):
     assert row["bytes_per_ball"] > 100 and row["memory_bytes"]["total"] == row["bytes_per_ball"] * 30
     assert res["machine"]["warp"] and res["command"]
     assert png.stat().st_size > 1000
+
+
+def test_step_traffic_is_bounded_by_the_memory_it_touches():
+    """The bytes a step must move per ball lie between the state it must read and write
+    (7 vectors in, 7 out) and twice everything the simulation holds; float64 moves more."""
+    from helpers import scene
+    from warpmill.engine import Simulation
+
+    got = {}
+    for prec in ("float32", "float64"):
+        sim = Simulation(scene("3d", **{"run.precision": prec}), threads=1)
+        sim.step(5)
+        ft = 8 if prec == "float64" else 4
+        t = sim.step_traffic_bytes()
+        assert 2 * 7 * 3 * ft < t < 2 * sim.memory_bytes()["per_ball"]
+        got[prec] = t
+    assert got["float64"] > 1.5 * got["float32"]

@@ -180,6 +180,7 @@ def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: i
         raise RuntimeError(f"benchmark case went non-finite: {scenes[0].to_dict()}")
     n = sim.model.n_balls
     memory = sim.memory_bytes()
+    traffic = sim.step_traffic_bytes()
     sim.close()
     step_s = total - timers["neighbor_build"]
     return {"balls": n, "worlds": len(scenes), "threads": sim.threads, "steps": steps, "seconds": total,
@@ -189,7 +190,28 @@ def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: i
                                    "neighbor_build": 1e6 * timers["neighbor_build"] / steps,
                                    "probe_sample_us_each": 1e6 * sample_s},
             "kernel": sim.features.label(), "dt_s": sim.dt, "graphs": sim.graphs,
-            "bytes_per_ball": memory["per_ball"], "memory_bytes": memory}
+            "bytes_per_ball": memory["per_ball"], "memory_bytes": memory,
+            "traffic_bytes_per_ball_step": traffic}
+
+
+def measure_bandwidth(device: str, nbytes: int = 1 << 30, repeats: int = 20) -> float:
+    """The card's device-to-device copy bandwidth [bytes/s], counting bytes read plus written
+    (a 1 GiB copy, median of ``repeats``, timed with CUDA events)."""
+    import warp as wp
+
+    n = nbytes // 4
+    a = wp.zeros(n, dtype=wp.float32, device=device)
+    b = wp.zeros(n, dtype=wp.float32, device=device)
+    wp.copy(b, a)
+    times = []
+    for _ in range(repeats):
+        e0, e1 = wp.Event(device, enable_timing=True), wp.Event(device, enable_timing=True)
+        wp.record_event(e0)
+        wp.copy(b, a)
+        wp.record_event(e1)
+        wp.synchronize_device(device)
+        times.append(wp.get_event_elapsed_time(e0, e1) * 1e-3)
+    return 2.0 * nbytes / float(np.median(times))
 
 
 def machine() -> dict:
@@ -216,6 +238,7 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
     dev = wp.get_device(device)
     is_cpu = dev.is_cpu
     thread_opts = threads or ((1, 2) if is_cpu else (1,))
+    bandwidth = None if is_cpu else measure_bandwidth(device)
     rows = []
     for case in CASES:
         if (groups and case.group not in groups) or (case.big and not big):
@@ -225,11 +248,15 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
         charge = settled_charge(scenes, device, log)
         for th in thread_opts:
             r = dict(time_case(scenes, charge, device, th, steps), case=case.name, group=case.group, **case.tags)
+            if bandwidth:
+                r["memory_floor_ns_per_ball_step"] = 1e9 * r["traffic_bytes_per_ball_step"] / bandwidth
+                r["times_memory_floor"] = r["ns_per_ball_step"] / r["memory_floor_ns_per_ball_step"]
             rows.append(r)
             log(f"  threads={r['threads']} balls={r['balls']:8d} {r['particle_steps_per_s']:.3e} particle-steps/s "
                 f"{r['us_per_step']:9.1f} us/step {r['ns_per_ball_step']:7.1f} ns/ball-step "
                 f"(rebuild {r['phases_us_per_step']['neighbor_build']:.1f} us/step, {r['rebuilds']} rebuilds, "
-                f"{r['bytes_per_ball']:.0f} B/ball)")
+                f"{r['bytes_per_ball']:.0f} B/ball, {r['traffic_bytes_per_ball_step']:.0f} B moved a ball-step"
+                + (f", x{r['times_memory_floor']:.1f} the memory floor" if bandwidth else "") + ")")
     feats = []
     if features and (not groups or "features" in groups):
         base = None
@@ -242,7 +269,8 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
             r["cost_vs_baseline"] = r["us_per_step"] / base
             feats.append(r)
             log(f"  {r['us_per_step']:8.1f} us/step  x{r['cost_vs_baseline']:.2f} [{r['kernel']}]")
-    return {"machine": machine(), "device": str(dev), "steps": steps, "warm_steps": WARM_STEPS,
+    return {"machine": machine(), "device": str(dev), "bandwidth_bytes_per_s": bandwidth, "steps": steps,
+            "warm_steps": WARM_STEPS,
             "turn_revolutions_before_timing": TURN_REVOLUTIONS, "cases": rows, "features": feats}
 
 

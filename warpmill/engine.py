@@ -273,6 +273,26 @@ class Simulation:
         parts["per_ball"] = parts["total"] / max(1, self.model.n_balls)
         return parts
 
+    def step_traffic_bytes(self) -> float:
+        """The fewest bytes one step must move through device memory, per ball: each per-ball
+        array the step kernel reads read once and each it writes written once (the state in
+        and out, the model's per-ball arrays, the accumulators, the liner slots), and of the
+        Verlet list the entries its rows hold now (partner index and spring read, spring
+        written; a partner's position and contact velocities come from the state read once).
+        Over the card's bandwidth this is the memory floor of a step (``warpmill bench``)."""
+        ft = 8 if self.features.float64 else 4
+        v3 = 3 * ft
+        n = max(1, self.n_active)
+        entries = float(np.minimum(self.lists[self.nlist].count.numpy()[:n], self.nbr_cap).mean())
+        spring = v3 if self.features.friction else 0
+        state = 7 * v3  # x, v, w, f, t, vc, wc
+        model = 4 * ft + 4  # radius, mass, 1/m, 1/I, world
+        acc = 3 * 8 + ft  # torque, normal and tangential dissipation (float64), elastic energy
+        slots = self.n_slots * (4 + spring) if self.features.liner_slots else 0
+        read = state + model + 3 * 8 + slots + v3 + entries * (4 + spring)  # + x_build
+        write = state + acc + slots + entries * spring
+        return read + write
+
     def kernel_report(self) -> dict:
         """The kernels this simulation built, with the features they were built for,
         and how often each was launched."""
