@@ -21,7 +21,7 @@ def _tiny(monkeypatch, tmp_path):
 
 def test_settled_charge_is_cached_and_settled(monkeypatch, tmp_path):
     case = _tiny(monkeypatch, tmp_path)
-    scenes = bench._scenes(case, "cpu")
+    scenes = bench.scenes_of(case, "cpu")
     first = bench.settled_charge(scenes, "cpu", log=lambda s: None)
     assert len(list((tmp_path / "cache").glob("*.npz"))) == 1
     again = bench.settled_charge(scenes, "cpu", log=lambda s: (_ for _ in ()).throw(AssertionError(s)))

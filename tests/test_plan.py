@@ -161,10 +161,10 @@ def test_live_viewer_steps_by_the_plan():
     try:
         stops = []
         for _ in range(10):
-            src._advance()
+            src.advance()
             stops.append(src.sim.step_index)
         assert stops == [40, 80, 120, 160, 200, 203, 243, 283, 323, 363]
-        assert src.rotating and len(src._power_rows) == 4 and len(src._window) == 2  # frames at 283, 363
+        assert src.rotating and src.n_power_samples == 4 and src.n_window_frames == 2  # frames at 283, 363
     finally:
         src.sim.close()
     with pytest.raises(SceneError, match=r"mill\.gravity = 0: the live viewer"):  # its speed control is in % of N_c

@@ -44,14 +44,10 @@ def sweep_dir(tmp_path_factory):
 
 def checked_saves(monkeypatch, problems):
     """Make every figure the report saves record its text problems (``F.text_problems``) in ``problems``."""
-    save = F._save
-
-    def checked(fig, path, footnote=None):
-        out = save(fig, path, footnote)
+    def check(fig, path):
         problems[os.fspath(path)] = F.text_problems(fig)
-        return out
 
-    monkeypatch.setattr(F, "_save", checked)
+    monkeypatch.setattr(F, "SAVED_HOOKS", [check])
 
 
 @pytest.fixture(scope="module")

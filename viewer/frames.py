@@ -295,13 +295,14 @@ class LiveSource:
                     self._publish(force=True)
                     self._stop.wait(1.0 / self.publish_rate)
                     continue
-                self._advance()
+                self.advance()
         except BaseException as e:  # shown by the viewer; the thread ends
             self.error = e
             raise
 
-    def _advance(self):
-        """One chunk of steps of the plan, up to its next sample, frame or phase boundary."""
+    def advance(self):
+        """One chunk of steps of the plan, up to its next sample, frame or phase boundary (the
+        background thread calls it; a test may step the source by hand)."""
         sim, plan = self.sim, self.plan
         n = plan.chunk(sim.step_index, end=None)
         sim.step(n)
@@ -379,6 +380,16 @@ class LiveSource:
     def latest(self) -> Frame | None:
         with self._lock:
             return self._latest
+
+    @property
+    def n_power_samples(self) -> int:
+        """Power samples kept for the live plot."""
+        return len(self._power_rows)
+
+    @property
+    def n_window_frames(self) -> int:
+        """Frames in the rolling analysis window (toe, shoulder, repose)."""
+        return len(self._window)
 
     def power_history(self, max_points: int = 400) -> tuple[np.ndarray, ...]:
         """(time, P_torque, P_balance, P_dissipation) [s, W], block means down to ``max_points``."""

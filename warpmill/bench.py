@@ -96,7 +96,8 @@ def cache_dir() -> Path:
     return Path(os.environ.get("WARPMILL_BENCH_CACHE", Path.home() / ".cache" / "warpmill" / "bench"))
 
 
-def _scenes(case: Case, device: str) -> list[Scene]:
+def scenes_of(case: Case, device: str) -> list[Scene]:
+    """The scenes (one per world) of a case on ``device``."""
     s = default_scene().with_overrides(case.sets + [f'run.device="{device}"'])
     if case.worlds == 1:
         return [s]
@@ -243,7 +244,7 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
     for case in CASES:
         if (groups and case.group not in groups) or (case.big and not big):
             continue
-        scenes = _scenes(case, device)
+        scenes = scenes_of(case, device)
         log(f"{case.name}")
         charge = settled_charge(scenes, device, log)
         for th in thread_opts:
@@ -262,7 +263,7 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
         base = None
         for name, sets in FEATURES:
             case = Case(name, FEATURE_BASE + sets, "features")
-            scenes = _scenes(case, device)
+            scenes = scenes_of(case, device)
             log(f"feature: {name}")
             r = dict(time_case(scenes, settled_charge(scenes, device, log), device, 1, steps), case=name)
             base = base or r["us_per_step"]

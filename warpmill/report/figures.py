@@ -82,12 +82,19 @@ def _title(fig, text, fontsize=12):
     return fig.suptitle(_wrap(fig, text, fontsize), fontsize=fontsize)
 
 
+SAVED_HOOKS: list = []
+"""Callables hook(fig, path), called after each figure is saved, while it is still open (the
+tests check every figure's text layout this way)."""
+
+
 def _save(fig, path, footnote=None):
     """Save as PNG; the footnote goes under the axes (wrapped to the figure's width), placed by the
     constrained layout like an x label of the whole figure."""
     if footnote:
         fig.supxlabel(_wrap(fig, footnote, 8.5), fontsize=8.5, color="0.25")
     fig.savefig(path, dpi=DPI, facecolor="white")
+    for hook in SAVED_HOOKS:
+        hook(fig, path)
     return path
 
 
