@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from warpmill import accuracy as A
-from warpmill.accuracy_report import _mean
+from warpmill.accuracy_report import mean_value
 
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 
@@ -93,8 +93,8 @@ def _fake_run(seed, spc, power, toe, shoulder):
             "dt_s": 1e-5, "status": "ok", "message": "", "wall_s": 2.0, "cpu_s": 1.0, "steps": 100, "seed": seed,
             "balls": 44, "particle_steps_per_s": 1.0, "power_balance_W": 1.0, "power_dissipation_W": 1.0,
             "energy_closure": -0.01, "power_W": float(np.mean(power)), "power_per_revolution_W": list(power),
-            "toe_deg": _mean(toe, True), "toe_per_revolution_deg": list(toe),
-            "shoulder_deg": _mean(shoulder, True), "shoulder_per_revolution_deg": list(shoulder)}
+            "toe_deg": mean_value(toe, True), "toe_per_revolution_deg": list(toe),
+            "shoulder_deg": mean_value(shoulder, True), "shoulder_per_revolution_deg": list(shoulder)}
 
 
 def test_mill_noise_and_errors_known_input():

@@ -57,7 +57,8 @@ MILL_VALUES = (("power", "power_W", "power_per_revolution_W", False),
 """(name, run mean key, per-revolution key, is an angle) of the mill values compared."""
 
 
-def _mean(vals, angle):
+def mean_value(vals, angle):
+    """Mean of ``vals``; ``angle``: of angles in degrees, taken about the first (no 0/360 wrap)."""
     vals = np.asarray(vals, float)
     return float((vals[0] + np.mean(_wrap(vals - vals[0]))) % 360.0) if angle else float(np.mean(vals))
 
@@ -76,12 +77,12 @@ def pooled_noise(cases) -> dict:
                 v = np.asarray(r[per_key], float)
                 v = v[np.isfinite(v)]
                 if len(v) > 1:
-                    d = _wrap(v - _mean(v, angle)) if angle else v - v.mean()
+                    d = _wrap(v - mean_value(v, angle)) if angle else v - v.mean()
                     ss_r, dof_r = ss_r + float(d @ d), dof_r + len(v) - 1
             means = np.array([r[key] for r in runs], float)
             means = means[np.isfinite(means)]
             if len(means) > 1:
-                d = _wrap(means - _mean(means, angle)) if angle else means - means.mean()
+                d = _wrap(means - mean_value(means, angle)) if angle else means - means.mean()
                 ss_s, dof_s = ss_s + float(d @ d), dof_s + len(means) - 1
         out[name] = {"rev_std": math.sqrt(ss_r / dof_r) if dof_r else float("nan"), "rev_dof": dof_r,
                      "seed_std": math.sqrt(ss_s / dof_s) if dof_s else float("nan"), "seed_dof": dof_s}
@@ -115,7 +116,7 @@ def aggregate_mill(runs, pooled=None):
         unit = key.rsplit("_", 1)[1]
         se_rev = pooled[name]["rev_std"] / math.sqrt(n_rev)
         se_seed = pooled[name]["seed_std"] / math.sqrt(n)
-        out.update({key: _mean(vals, angle), f"{name}_seed_values_{unit}": vals,
+        out.update({key: mean_value(vals, angle), f"{name}_seed_values_{unit}": vals,
                     f"{name}_stderr_rev_{unit}": se_rev, f"{name}_stderr_seed_{unit}": se_seed,
                     f"{name}_noise_{unit}": float(np.nanmax([se_rev, se_seed]))})
     return out
