@@ -30,6 +30,8 @@ class Features:
     """"symplectic_euler" or "verlet" (velocity Verlet with predicted contact velocities)."""
     events: bool = False
     """Log every collision event (first touch to separation) for impact energy spectra."""
+    ball_ball: bool = True
+    """Ball-ball contacts; off only in the benchmark's kernels that time what each term costs."""
 
     @property
     def liner_slots(self) -> bool:
@@ -51,4 +53,6 @@ class Features:
                 parts.append(name)
         if self.integrator != "verlet":
             parts.append(self.integrator)
+        if not self.ball_ball:
+            parts.append("no-ball-ball")
         return "-".join(parts)

@@ -62,8 +62,9 @@ def make_step_kernel(feat: Features):
         vc = state_in.vc[i]
         wc = state_in.wc[i]
         acc = f.new_accum(model.gravity * mi)
-        acc = f.ball_ball(i, w, xi, vc, wc, ri, mi, period, model.material[w * 2 + PAIR_BALL_BALL], model, state_in,
-                          nlist, acc_out, flag_slot, t_now, acc)
+        if wp.static(feat.ball_ball):
+            acc = f.ball_ball(i, w, xi, vc, wc, ri, mi, period, model.material[w * 2 + PAIR_BALL_BALL], model,
+                              state_in, nlist, acc_out, flag_slot, t_now, acc)
         if wp.static(feat.shell or feat.segments or feat.endwalls):
             acc = f.ball_liner(i, w, xi, vc, wc, ri, mi, theta, omega, model.material[w * 2 + PAIR_BALL_LINER], model,
                                walls, acc_out, flag_slot, t_now, acc)

@@ -5,6 +5,7 @@ settled, not on the fill lattice), and the report has what it promises."""
 import json
 
 import numpy as np
+import pytest
 
 import warpmill.bench as bench
 from warpmill.cli import main
@@ -66,3 +67,34 @@ def test_step_traffic_is_bounded_by_the_memory_it_touches():
         assert 2 * 7 * 3 * ft < t < 2 * sim.memory_bytes()["per_ball"]
         got[prec] = t
     assert got["float64"] > 1.5 * got["float32"]
+
+
+def test_compiled_out_terms_are_out_and_the_rest_is_in():
+    """The kernels the 'terms' benchmark times: without ball-ball contacts two overlapping balls
+    feel only gravity; without the liner a ball pressed into the shell does; the full kernel
+    pushes both (so the split measures what it names)."""
+    from helpers import scene
+    from warpmill.engine import Simulation
+
+    s = scene("2d", **{"liner.kind": "plain"})
+    r = 0.015
+    pair = [[-r + 5e-4, 0.0, 0.0], [r - 5e-4, 0.0, 0.0]]  # 1 mm overlap, far from the shell
+    wall = [[0.0, -0.2 + r - 5e-4, 0.0]]  # 0.5 mm into the shell
+    weight = s.materials.ball_ball.kn * 1e-3  # k delta of the pair: far above m g
+    for out, pushes_pair, pushes_wall in (((), True, True), (("ball_ball",), False, True), (("liner",), True, False)):
+        for x, expect, k in ((pair, pushes_pair, "pair"), (wall, pushes_wall, "wall")):
+            sim = Simulation(s, positions=x, threads=1, overlaps="allow", compile_out=out)
+            sim.step(1)
+            f = np.abs(sim.force.numpy()[:, :2]).max()
+            assert (f > 0.1 * weight / (2 if k == "wall" else 1)) == expect, (out, k, f)
+    with pytest.raises(ValueError, match="compile_out"):
+        Simulation(s, compile_out=("gravity",))
+
+
+def test_terms_group_runs(monkeypatch, tmp_path):
+    case = _tiny(monkeypatch, tmp_path)
+    monkeypatch.setattr(bench, "TERMS", [case])
+    res = bench.run_bench("cpu", steps=30, groups=["terms"], log=lambda s: None)
+    (t,) = res["terms"]
+    assert set(t["kernels_us"]) == {"full", "no_liner", "no_ball_ball", "neither"}
+    assert t["balls"] == 30 and all(v > 0 for v in t["kernels_us"].values())

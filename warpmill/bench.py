@@ -14,7 +14,8 @@ in one run so ratios compare.
 
 Groups: ``dims`` (2d / slab / 3d at 10, 20, 30 mm, the headline slab), ``sizes``
 (3d mills of 1e3 .. 1e6 balls of 10 mm), ``batch`` (batches of 2D mills), ``precision``,
-``features``; CPU cases on 1 and 2 threads.
+``terms`` (the step split into ball-ball, ball-liner and the rest, from kernels built
+without each), ``features``; CPU cases on 1 and 2 threads.
 """
 
 from __future__ import annotations
@@ -82,6 +83,8 @@ CASES = [
     Case("3d 20 mm float64", ['domain.dimension="3d"', "media.diameter=0.02", 'run.precision="float64"'],
          "precision"),
 ]
+TERMS = [HEADLINE, Case("3d 30 mm (0.4 m mill)", ['domain.dimension="3d"'], "terms")]
+"""Cases whose step is split into what each term costs (kernels built without it)."""
 FEATURE_BASE = ['domain.dimension="3d"', "media.diameter=0.02"]
 FEATURES = [
     ("baseline: lifters, friction, verlet, float32", []),
@@ -146,13 +149,15 @@ def _sync(sim):
         wp.synchronize_device(sim.device)
 
 
-def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: int = 1, steps: int = 2000) -> dict:
-    """Time ``steps`` steps of the turning mill from the settled charge, per phase."""
+def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: int = 1, steps: int = 2000,
+              compile_out: tuple = ()) -> dict:
+    """Time ``steps`` steps of the turning mill from the settled charge, per phase
+    (``compile_out``: terms left out of the kernels, to time what they cost)."""
     from .engine import Simulation
     from .run import Probe
 
     sim = Simulation(scenes, positions=charge["x"], velocities=charge["v"], spins=charge["w"], threads=threads,
-                     overlaps="allow", device=device)
+                     overlaps="allow", device=device, compile_out=compile_out)
     sim.set_omega([s.omega() for s in scenes])
     sim.set_liner_angle(charge["theta"])
     sim.step(WARM_STEPS)
@@ -258,6 +263,22 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
                 f"(rebuild {r['phases_us_per_step']['neighbor_build']:.1f} us/step, {r['rebuilds']} rebuilds, "
                 f"{r['bytes_per_ball']:.0f} B/ball, {r['traffic_bytes_per_ball_step']:.0f} B moved a ball-step"
                 + (f", x{r['times_memory_floor']:.1f} the memory floor" if bandwidth else "") + ")")
+    terms = []
+    if not groups or "terms" in groups:
+        for case in TERMS:
+            scenes = scenes_of(case, device)
+            log(f"terms: {case.name}")
+            charge = settled_charge(scenes, device, log)
+            us = {}
+            for name, out in (("full", ()), ("no_liner", ("liner",)), ("no_ball_ball", ("ball_ball",)),
+                              ("neither", ("liner", "ball_ball"))):
+                us[name] = time_case(scenes, charge, device, 1, steps, out)["phases_us_per_step"]["step_kernel_and_host"]
+            r = {"case": case.name, "balls": len(charge["x"]), "step_us": us["full"],
+                 "ball_ball_us": us["full"] - us["no_ball_ball"], "ball_liner_us": us["full"] - us["no_liner"],
+                 "integration_and_rest_us": us["neither"], "kernels_us": us}
+            terms.append(r)
+            log(f"  step {r['step_us']:.1f} us: ball-ball {r['ball_ball_us']:.1f}, ball-liner {r['ball_liner_us']:.1f}, "
+                f"integration + memory + host {r['integration_and_rest_us']:.1f} us (1 thread)")
     feats = []
     if features and (not groups or "features" in groups):
         base = None
@@ -272,7 +293,7 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
             log(f"  {r['us_per_step']:8.1f} us/step  x{r['cost_vs_baseline']:.2f} [{r['kernel']}]")
     return {"machine": machine(), "device": str(dev), "bandwidth_bytes_per_s": bandwidth, "steps": steps,
             "warm_steps": WARM_STEPS,
-            "turn_revolutions_before_timing": TURN_REVOLUTIONS, "cases": rows, "features": feats}
+            "turn_revolutions_before_timing": TURN_REVOLUTIONS, "cases": rows, "terms": terms, "features": feats}
 
 
 def plot_bench(res: dict, path: str) -> None:

@@ -19,7 +19,7 @@ def add_bench_parser(sub) -> None:
     b.add_argument("--device", default="cpu", help="cpu or cuda:N")
     b.add_argument("--steps", type=int, default=2000, help="timed steps per case (default 2000)")
     b.add_argument("--big", action="store_true", help="add the GPU sizes (1e5 and 1e6 balls, 4096 worlds)")
-    b.add_argument("--groups", nargs="+", choices=["dims", "sizes", "batch", "precision", "features"],
+    b.add_argument("--groups", nargs="+", choices=["dims", "sizes", "batch", "precision", "terms", "features"],
                    help="only these groups of cases (default: all)")
     b.add_argument("--threads", nargs="+", type=int, choices=[1, 2], help="CPU threads to time (default: 1 2)")
     b.add_argument("--json", "--out", dest="json", metavar="FILE", help="also write the results as JSON")

@@ -10,6 +10,7 @@ kernel is gather-only, so the result does not depend on the split.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections import Counter
@@ -100,12 +101,19 @@ class Simulation:
         lazy_flags: bool | None = None,
         liner_slots: int = st.LINER_SLOTS,
         graphs: bool | None = None,
+        compile_out: tuple = (),
     ):
         init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
         m = self.model
         self.scenes = m.scenes
-        self.features: Features = m.features
+        unknown = set(compile_out) - {"ball_ball", "liner"}
+        if unknown:
+            raise ValueError(f"compile_out = {sorted(unknown)}: allowed 'ball_ball', 'liner'")
+        off = {"ball_ball": False} if "ball_ball" in compile_out else {}
+        if "liner" in compile_out:
+            off.update(shell=False, segments=False, endwalls=False)
+        self.features: Features = dataclasses.replace(m.features, **off)
         self.device = wp.get_device(device or self.scenes[0].run.device)
         self.float_t = self.features.float_t
         self.vec3 = self.features.vec3
