@@ -86,6 +86,16 @@ def make_types(feat: Features) -> Types:
         """Convex corners of the liner in the liner frame [m], (corners,)."""
         pt_start: wp.array(dtype=int)
         """World w's corners are pt_start[w] .. pt_start[w + 1] - 1, (w + 1,)."""
+        sectors: int
+        """Angular sectors of the liner frame (warpmill.model.liner_sectors)."""
+        sec_seg_start: wp.array(dtype=int)
+        """Sector q = w sectors + s lists segments sec_seg[sec_seg_start[q] : sec_seg_start[q + 1]], (w sectors + 1,)."""
+        sec_seg: wp.array(dtype=int)
+        """Segment indices a ball centre in the sector may touch, ascending."""
+        sec_pt_start: wp.array(dtype=int)
+        """Likewise for the convex corners, (w sectors + 1,)."""
+        sec_pt: wp.array(dtype=int)
+        """Corner indices a ball centre in the sector may touch, ascending."""
 
     @wp.struct
     class State:

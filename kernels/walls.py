@@ -7,6 +7,11 @@ see ``warpmill/schema.py``.  A ball keeps up to ``slots`` liner contacts with
 their histories, keyed by element id (``WallContacts``).  The liner is a partner
 of infinite mass (m* = m_i) moving at omega x q at the contact point q.
 
+A ball near the liner tests only the faces and corners of its angular sector of the liner
+frame (``Model.sec_seg`` / ``sec_pt``, built by ``warpmill.model.liner_sectors`` with the
+margin that no face within a ball radius can escape), in the order of their ids, so the
+sum of its liner forces is the same as over all of them.
+
 A ball touches a lifter (or a polyline's protruding vertex) at its closest
 feature only: a segment when the ball centre projects strictly inside it, a
 convex corner only when the centre lies in the corner's Voronoi region, i.e.
@@ -197,7 +202,13 @@ def make_ball_liner(feat: Features):
                 py = -s * xi[0] + c * xi[1]
                 s0 = model.seg_start[w]
                 s1 = model.seg_start[w + 1]
-                for k in range(s0, s1):
+                # only the faces and corners listed in the ball centre's angular sector
+                pi = float_t(3.141592653589793)
+                n_sec = model.sectors
+                sec = int((wp.atan2(py, px) + pi) * (float_t(n_sec) / (float_t(2.0) * pi)))
+                sec = w * n_sec + wp.clamp(sec, 0, n_sec - 1)
+                for e in range(model.sec_seg_start[sec], model.sec_seg_start[sec + 1]):
+                    k = model.sec_seg[e]
                     a = model.seg_a[k]
                     b = model.seg_b[k]
                     ex = b[0] - a[0]
@@ -215,10 +226,9 @@ def make_ball_liner(feat: Features):
                             q = vec3(c * qx - s * qy, s * qx + c * qy, xi[2])
                             acc, touched = liner_contact(i, FIRST_ELEMENT_ID + k, q, n, overlap, omega, xi, vi, wi,
                                                          mi, mat, dt, walls, acc_out, flag_slot, acc, touched, t_now)
-                p0 = model.pt_start[w]
-                p1 = model.pt_start[w + 1]
                 n_seg_all = model.seg_start[model.seg_start.shape[0] - 1]
-                for k in range(p0, p1):
+                for e in range(model.sec_pt_start[sec], model.sec_pt_start[sec + 1]):
+                    k = model.sec_pt[e]
                     p = model.pts[k]
                     dx = px - p[0]
                     dy = py - p[1]

@@ -61,6 +61,15 @@ class Model:
     seg_start: np.ndarray
     pts: np.ndarray
     pt_start: np.ndarray
+    sectors: int
+    """Angular sectors of the liner frame (``liner_sectors``)."""
+    sec_seg_start: np.ndarray
+    """Segments of sector s of world w: sec_seg[sec_seg_start[w S + s] : sec_seg_start[w S + s + 1]]."""
+    sec_seg: np.ndarray
+    """Global segment indices, ascending within a sector."""
+    sec_pt_start: np.ndarray
+    sec_pt: np.ndarray
+    """Convex corners of each sector, likewise."""
     world_origin: np.ndarray
     """Offset of each world in the hash grid's space [m], shape (w, 3)."""
     grid_dims: tuple
@@ -141,6 +150,63 @@ def _tile_worlds(n_worlds: int, reach: float, length: float, cut: float, dim: in
     return origin, (cx, cy, cz)
 
 
+LINER_SECTORS = 64
+"""Angular sectors of the liner frame: a ball near the liner tests only the lifter faces and
+corners listed in its own sector (with 12 lifters, 1-2 of each instead of all ~40 and ~24)."""
+
+
+def _angle_span(a, b):
+    """Angular interval [lo, hi] (lo <= hi, hi - lo < pi) of segment a-b seen from the axis."""
+    ta = math.atan2(a[1], a[0])
+    d = math.atan2(b[1], b[0]) - ta
+    d = (d + math.pi) % (2 * math.pi) - math.pi
+    return ta + min(0.0, d), ta + max(0.0, d)
+
+
+def _segment_distance(a, b):
+    """Distance of segment a-b from the axis (the origin of the liner frame)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    e = b - a
+    t = np.clip(-(a @ e) / max(e @ e, 1e-300), 0.0, 1.0)
+    return float(np.hypot(*(a + t * e)))
+
+
+def liner_sectors(items, reach: float, n: int = LINER_SECTORS):
+    """For each of ``n`` equal angular sectors of the liner frame, the indices of ``items``
+    (segments (a, b) or points p, 2D, with their global index) that a ball centre in the sector
+    may touch: an item within ``reach`` (the largest radius) of a centre lies within
+    asin(reach / rho_min) of it in angle, rho_min the item's distance from the axis, so each
+    item is listed in every sector its angular span widened by that much meets.  Returns a list
+    of n ascending index lists."""
+    w = 2 * math.pi / n
+    out = [set() for _ in range(n)]
+    for k, item in items:
+        if len(item) == 2 and np.ndim(item[0]) == 1:  # a segment
+            lo, hi = _angle_span(*item)
+            rho = _segment_distance(*item)
+        else:
+            lo = hi = math.atan2(item[1], item[0])
+            rho = math.hypot(item[0], item[1])
+        delta = math.pi if rho <= reach else math.asin(reach / rho) + 1e-9
+        lo, hi = lo - delta, hi + delta
+        if hi - lo >= 2 * math.pi - w:
+            sec = range(n)
+        else:
+            sec = range(int(math.floor((lo + math.pi) / w)), int(math.floor((hi + math.pi) / w)) + 1)
+        for s in sec:
+            out[s % n].add(k)
+    return [sorted(x) for x in out]
+
+
+def _csr(name, per_world):
+    """Flatten per-world sector lists into ``name`` (indices) and ``name_start`` (offsets)."""
+    rows = [row for world in per_world for row in world]
+    start = np.zeros(len(rows) + 1, dtype=np.int32)
+    start[1:] = np.cumsum([len(r) for r in rows])
+    flat = np.array([k for r in rows for k in r], dtype=np.int32)
+    return {name: flat if len(flat) else np.zeros(1, np.int32), name + "_start": start}
+
+
 def build_model(
     scenes: Scene | list[Scene],
     positions: np.ndarray | None = None,
@@ -158,6 +224,7 @@ def build_model(
 
     radius, mass, inertia, world, xs = [], [], [], [], []
     seg_a, seg_b, seg_start, pts, pt_start = [], [], [0], [], [0]
+    sec_seg, sec_pt = [], []  # per world: a list of LINER_SECTORS index lists
     mat = np.zeros((2 * len(scenes), 5))
     shell_r, inner_r, length, scale = [], [], [], []
     reach = 0.0
@@ -187,6 +254,7 @@ def build_model(
         thick = slice_thickness(s)
         length.append(thick)
         scale.append(s.mill.length / thick)
+        k0, p0 = len(seg_a), len(pts)
         for a, b in g.segments:
             seg_a.append((a[0], a[1], 0.0))
             seg_b.append((b[0], b[1], 0.0))
@@ -194,6 +262,9 @@ def build_model(
         for p in g.points:
             pts.append((p[0], p[1], 0.0))
         pt_start.append(len(pts))
+        r_world = 0.5 * float(np.max(d))
+        sec_seg.append(liner_sectors([(k0 + k, (a, b)) for k, (a, b) in enumerate(g.segments)], r_world))
+        sec_pt.append(liner_sectors([(p0 + k, p) for k, p in enumerate(g.points)], r_world))
         reach = max(reach, g.outer_radius)
 
     radius = np.concatenate(radius)
@@ -222,6 +293,9 @@ def build_model(
         seg_start=np.array(seg_start, dtype=np.int32),
         pts=np.array(pts, dtype=float).reshape(-1, 3),
         pt_start=np.array(pt_start, dtype=np.int32),
+        sectors=LINER_SECTORS,
+        **_csr("sec_seg", sec_seg),
+        **_csr("sec_pt", sec_pt),
         world_origin=origin,
         grid_dims=grid_dims,
         gravity=np.array([0.0, -g0, 0.0]),

@@ -133,4 +133,9 @@ def device_model(T: Types, m, omega, theta0, float_t, vec3, device):
     d.seg_start = arr(m.seg_start, wp.int32)
     d.pts = arr(m.pts if len(m.pts) else np.zeros((1, 3)), vec3)
     d.pt_start = arr(m.pt_start, wp.int32)
+    d.sectors = int(m.sectors)
+    d.sec_seg_start = arr(m.sec_seg_start, wp.int32)
+    d.sec_seg = arr(m.sec_seg, wp.int32)
+    d.sec_pt_start = arr(m.sec_pt_start, wp.int32)
+    d.sec_pt = arr(m.sec_pt, wp.int32)
     return d
