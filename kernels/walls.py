@@ -168,31 +168,34 @@ def make_ball_liner(feat: Features):
         t_now: wp.float64,
         acc: Accum,
     ) -> Accum:
-        """Ball i's contacts with its world's liner at angle ``theta``, turning at ``omega``."""
+        """Ball i's contacts with its world's liner at angle ``theta``, turning at ``omega``.
+
+        The candidate elements (shell, end walls, the faces and corners of the ball's sector)
+        are visited in one loop with one call of ``liner_contact``, in the order of their ids:
+        one inlined copy of the contact code instead of five keeps the kernel small."""
         zero = float_t(0.0)
         one = float_t(1.0)
         dt = model.dt
         touched = int(0)
-        rho2 = xi[0] * xi[0] + xi[1] * xi[1]
-        rho = wp.sqrt(rho2)
+        rho = wp.sqrt(xi[0] * xi[0] + xi[1] * xi[1])
+        n_shell = int(0)
         if wp.static(feat.shell):
-            big_r = model.world_shell_r[w]
-            overlap = ri - (big_r - rho)
-            if overlap > zero and rho > zero:
-                n = vec3(-xi[0] / rho, -xi[1] / rho, zero)
-                q = vec3(-n[0] * big_r, -n[1] * big_r, xi[2])
-                acc, touched = liner_contact(i, SHELL_ID, q, n, overlap, omega, xi, vi, wi, mi, mat, dt, walls, acc_out,
-                                             flag_slot, acc, touched, t_now)
+            n_shell = 1
+        n_walls = n_shell
         if wp.static(feat.endwalls):
-            length = model.world_length[w]
-            if xi[2] < ri:
-                acc, touched = liner_contact(i, ENDWALL0_ID, vec3(xi[0], xi[1], zero), vec3(zero, zero, one),
-                                             ri - xi[2], omega, xi, vi, wi, mi, mat, dt, walls, acc_out, flag_slot,
-                                             acc, touched, t_now)
-            if xi[2] > length - ri:
-                acc, touched = liner_contact(i, ENDWALL1_ID, vec3(xi[0], xi[1], length), vec3(zero, zero, -one),
-                                             ri - (length - xi[2]), omega, xi, vi, wi, mi, mat, dt, walls, acc_out,
-                                             flag_slot, acc, touched, t_now)
+            n_walls = n_shell + 2
+        length = model.world_length[w]
+        c = one
+        s = zero
+        px = zero
+        py = zero
+        s0 = int(0)
+        s1 = int(0)
+        seg_first = int(0)
+        n_seg = int(0)
+        pt_first = int(0)
+        n_pt = int(0)
+        n_seg_all = int(0)
         if wp.static(feat.segments):
             if rho > model.world_inner_r[w] - ri:
                 c = wp.cos(theta)
@@ -207,41 +210,74 @@ def make_ball_liner(feat: Features):
                 n_sec = model.sectors
                 sec = int((wp.atan2(py, px) + pi) * (float_t(n_sec) / (float_t(2.0) * pi)))
                 sec = w * n_sec + wp.clamp(sec, 0, n_sec - 1)
-                for e in range(model.sec_seg_start[sec], model.sec_seg_start[sec + 1]):
-                    k = model.sec_seg[e]
-                    a = model.seg_a[k]
-                    b = model.seg_b[k]
-                    ex = b[0] - a[0]
-                    ey = b[1] - a[1]
-                    t = seg_param(px, py, a, b)
-                    if t > zero and t < one:
-                        qx = a[0] + t * ex
-                        qy = a[1] + t * ey
-                        dx = px - qx
-                        dy = py - qy
-                        dist = wp.sqrt(dx * dx + dy * dy)
-                        overlap = ri - dist
-                        if overlap > zero and dist > zero:
-                            n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
-                            q = vec3(c * qx - s * qy, s * qx + c * qy, xi[2])
-                            acc, touched = liner_contact(i, FIRST_ELEMENT_ID + k, q, n, overlap, omega, xi, vi, wi,
-                                                         mi, mat, dt, walls, acc_out, flag_slot, acc, touched, t_now)
+                seg_first = model.sec_seg_start[sec]
+                n_seg = model.sec_seg_start[sec + 1] - seg_first
+                pt_first = model.sec_pt_start[sec]
+                n_pt = model.sec_pt_start[sec + 1] - pt_first
                 n_seg_all = model.seg_start[model.seg_start.shape[0] - 1]
-                for e in range(model.sec_pt_start[sec], model.sec_pt_start[sec + 1]):
-                    k = model.sec_pt[e]
-                    p = model.pts[k]
-                    dx = px - p[0]
-                    dy = py - p[1]
+        for cand in range(n_walls + n_seg + n_pt):
+            hit = False
+            elem = int(0)
+            q = vec3(zero, zero, zero)
+            n = vec3(zero, zero, zero)
+            overlap = zero
+            if cand < n_shell:
+                big_r = model.world_shell_r[w]
+                overlap = ri - (big_r - rho)
+                if overlap > zero and rho > zero:
+                    n = vec3(-xi[0] / rho, -xi[1] / rho, zero)
+                    q = vec3(-n[0] * big_r, -n[1] * big_r, xi[2])
+                    elem = SHELL_ID
+                    hit = True
+            elif cand < n_walls:
+                if cand == n_shell:
+                    if xi[2] < ri:
+                        q = vec3(xi[0], xi[1], zero)
+                        n = vec3(zero, zero, one)
+                        overlap = ri - xi[2]
+                        elem = ENDWALL0_ID
+                        hit = True
+                else:
+                    if xi[2] > length - ri:
+                        q = vec3(xi[0], xi[1], length)
+                        n = vec3(zero, zero, -one)
+                        overlap = ri - (length - xi[2])
+                        elem = ENDWALL1_ID
+                        hit = True
+            elif cand < n_walls + n_seg:
+                k = model.sec_seg[seg_first + cand - n_walls]
+                a = model.seg_a[k]
+                b = model.seg_b[k]
+                t = seg_param(px, py, a, b)
+                if t > zero and t < one:
+                    qx = a[0] + t * (b[0] - a[0])
+                    qy = a[1] + t * (b[1] - a[1])
+                    dx = px - qx
+                    dy = py - qy
                     dist = wp.sqrt(dx * dx + dy * dy)
                     overlap = ri - dist
                     if overlap > zero and dist > zero:
-                        # the segments' loop is run only for a corner the ball overlaps (rare)
-                        if in_corner_region(px, py, p, model.seg_a, model.seg_b, s0, s1):
-                            n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
-                            q = vec3(c * p[0] - s * p[1], s * p[0] + c * p[1], xi[2])
-                            acc, touched = liner_contact(i, FIRST_ELEMENT_ID + n_seg_all + k, q, n, overlap, omega,
-                                                         xi, vi, wi, mi, mat, dt, walls, acc_out, flag_slot, acc,
-                                                         touched, t_now)
+                        n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
+                        q = vec3(c * qx - s * qy, s * qx + c * qy, xi[2])
+                        elem = FIRST_ELEMENT_ID + k
+                        hit = True
+            else:
+                k = model.sec_pt[pt_first + cand - n_walls - n_seg]
+                p = model.pts[k]
+                dx = px - p[0]
+                dy = py - p[1]
+                dist = wp.sqrt(dx * dx + dy * dy)
+                overlap = ri - dist
+                if overlap > zero and dist > zero:
+                    # the segments' loop is run only for a corner the ball overlaps (rare)
+                    if in_corner_region(px, py, p, model.seg_a, model.seg_b, s0, s1):
+                        n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
+                        q = vec3(c * p[0] - s * p[1], s * p[0] + c * p[1], xi[2])
+                        elem = FIRST_ELEMENT_ID + n_seg_all + k
+                        hit = True
+            if hit:
+                acc, touched = liner_contact(i, elem, q, n, overlap, omega, xi, vi, wi, mi, mat, dt, walls, acc_out,
+                                             flag_slot, acc, touched, t_now)
         if wp.static(feat.liner_slots):
             # contacts that ended this step free their slot; their spring energy is lost
             for k in range(walls.wall_id.shape[1]):
