@@ -222,59 +222,63 @@ def make_ball_liner(feat: Features):
             n = vec3(zero, zero, zero)
             overlap = zero
             if cand < n_shell:
-                big_r = model.world_shell_r[w]
-                overlap = ri - (big_r - rho)
-                if overlap > zero and rho > zero:
-                    n = vec3(-xi[0] / rho, -xi[1] / rho, zero)
-                    q = vec3(-n[0] * big_r, -n[1] * big_r, xi[2])
-                    elem = SHELL_ID
-                    hit = True
+                if wp.static(feat.shell):
+                    big_r = model.world_shell_r[w]
+                    overlap = ri - (big_r - rho)
+                    if overlap > zero and rho > zero:
+                        n = vec3(-xi[0] / rho, -xi[1] / rho, zero)
+                        q = vec3(-n[0] * big_r, -n[1] * big_r, xi[2])
+                        elem = SHELL_ID
+                        hit = True
             elif cand < n_walls:
-                if cand == n_shell:
-                    if xi[2] < ri:
-                        q = vec3(xi[0], xi[1], zero)
-                        n = vec3(zero, zero, one)
-                        overlap = ri - xi[2]
-                        elem = ENDWALL0_ID
-                        hit = True
-                else:
-                    if xi[2] > length - ri:
-                        q = vec3(xi[0], xi[1], length)
-                        n = vec3(zero, zero, -one)
-                        overlap = ri - (length - xi[2])
-                        elem = ENDWALL1_ID
-                        hit = True
-            elif cand < n_walls + n_seg:
-                k = model.sec_seg[seg_first + cand - n_walls]
-                a = model.seg_a[k]
-                b = model.seg_b[k]
-                t = seg_param(px, py, a, b)
-                if t > zero and t < one:
-                    qx = a[0] + t * (b[0] - a[0])
-                    qy = a[1] + t * (b[1] - a[1])
-                    dx = px - qx
-                    dy = py - qy
-                    dist = wp.sqrt(dx * dx + dy * dy)
-                    overlap = ri - dist
-                    if overlap > zero and dist > zero:
-                        n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
-                        q = vec3(c * qx - s * qy, s * qx + c * qy, xi[2])
-                        elem = FIRST_ELEMENT_ID + k
-                        hit = True
+                if wp.static(feat.endwalls):
+                    if cand == n_shell:
+                        if xi[2] < ri:
+                            q = vec3(xi[0], xi[1], zero)
+                            n = vec3(zero, zero, one)
+                            overlap = ri - xi[2]
+                            elem = ENDWALL0_ID
+                            hit = True
+                    else:
+                        if xi[2] > length - ri:
+                            q = vec3(xi[0], xi[1], length)
+                            n = vec3(zero, zero, -one)
+                            overlap = ri - (length - xi[2])
+                            elem = ENDWALL1_ID
+                            hit = True
             else:
-                k = model.sec_pt[pt_first + cand - n_walls - n_seg]
-                p = model.pts[k]
-                dx = px - p[0]
-                dy = py - p[1]
-                dist = wp.sqrt(dx * dx + dy * dy)
-                overlap = ri - dist
-                if overlap > zero and dist > zero:
-                    # the segments' loop is run only for a corner the ball overlaps (rare)
-                    if in_corner_region(px, py, p, model.seg_a, model.seg_b, s0, s1):
-                        n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
-                        q = vec3(c * p[0] - s * p[1], s * p[0] + c * p[1], xi[2])
-                        elem = FIRST_ELEMENT_ID + n_seg_all + k
-                        hit = True
+                if wp.static(feat.segments):
+                    if cand < n_walls + n_seg:
+                        k = model.sec_seg[seg_first + cand - n_walls]
+                        a = model.seg_a[k]
+                        b = model.seg_b[k]
+                        t = seg_param(px, py, a, b)
+                        if t > zero and t < one:
+                            qx = a[0] + t * (b[0] - a[0])
+                            qy = a[1] + t * (b[1] - a[1])
+                            dx = px - qx
+                            dy = py - qy
+                            dist = wp.sqrt(dx * dx + dy * dy)
+                            overlap = ri - dist
+                            if overlap > zero and dist > zero:
+                                n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
+                                q = vec3(c * qx - s * qy, s * qx + c * qy, xi[2])
+                                elem = FIRST_ELEMENT_ID + k
+                                hit = True
+                    else:
+                        k = model.sec_pt[pt_first + cand - n_walls - n_seg]
+                        p = model.pts[k]
+                        dx = px - p[0]
+                        dy = py - p[1]
+                        dist = wp.sqrt(dx * dx + dy * dy)
+                        overlap = ri - dist
+                        if overlap > zero and dist > zero:
+                            # the segments' loop is run only for a corner the ball overlaps (rare)
+                            if in_corner_region(px, py, p, model.seg_a, model.seg_b, s0, s1):
+                                n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
+                                q = vec3(c * p[0] - s * p[1], s * p[0] + c * p[1], xi[2])
+                                elem = FIRST_ELEMENT_ID + n_seg_all + k
+                                hit = True
             if hit:
                 acc, touched = liner_contact(i, elem, q, n, overlap, omega, xi, vi, wi, mi, mat, dt, walls, acc_out,
                                              flag_slot, acc, touched, t_now)
