@@ -8,6 +8,7 @@ liner-slot growth, step counts that are not a multiple of the graph, and a chang
 of speed.
 """
 
+import numpy as np
 import pytest
 
 import warpmill.engine
@@ -67,3 +68,25 @@ def test_graphs_default_by_size(monkeypatch):
     assert not two.graphs and two.lazy_flags and two.check_every == below.check_every
     with pytest.raises(ValueError, match="lazy_flags"):
         Simulation(s, threads=1, graphs=True, lazy_flags=False)
+
+
+def test_failed_capture_falls_back_to_plain_launches(monkeypatch):
+    """Where graph capture fails (a device or driver without it), the simulation says so once
+    and steps launch by launch, with the same result as without graphs."""
+    import warp as wp
+
+    s = scene("2d")
+    ref = Simulation(s, threads=1, graphs=False, lazy_flags=True)
+
+    class NoCapture:
+        def __init__(self, *a, **k):
+            raise RuntimeError("no graph capture here")
+
+    monkeypatch.setattr(wp, "ScopedCapture", NoCapture)
+    sim = Simulation(s, threads=1, graphs=True)
+    with pytest.warns(RuntimeWarning, match="graph capture failed"):
+        sim.step(500)
+    assert not sim.graphs and sim.graph_replays == 0
+    ref.step(500)
+    for u, v in zip(sim.state_numpy(), ref.state_numpy()):
+        np.testing.assert_array_equal(u, v)

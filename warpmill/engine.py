@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import warnings
 from collections import Counter
 
 import numpy as np
@@ -417,12 +418,18 @@ class Simulation:
         if g is None:
             n = self.n_active
             a, b = self.state, self.state_next
-            with wp.ScopedCapture(device=self.device) as cap:
-                for _ in range(self.check_every):
-                    wp.launch(self.k_step, dim=n, device=self.device,
-                              inputs=self._step_inputs(self.nlist, 0, 0, a, b))
-                    wp.launch(tick, dim=1, device=self.device, inputs=[self.clock])
-                    a, b = b, a
+            try:
+                with wp.ScopedCapture(device=self.device) as cap:
+                    for _ in range(self.check_every):
+                        wp.launch(self.k_step, dim=n, device=self.device,
+                                  inputs=self._step_inputs(self.nlist, 0, 0, a, b))
+                        wp.launch(tick, dim=1, device=self.device, inputs=[self.clock])
+                        a, b = b, a
+            except Exception as e:  # noqa: BLE001  (a device or driver without graph capture)
+                warnings.warn(f"graph capture failed on {self.device} ({type(e).__name__}: {e}); stepping launch by "
+                              "launch (graphs=False)", RuntimeWarning, stacklevel=3)
+                self.graphs = False
+                return None
             g = self._graphs[key] = cap.graph
         return g
 
@@ -459,11 +466,14 @@ class Simulation:
         done = 0
         while done < n_steps:
             # a graph only after one plain step: every kernel is loaded before a capture
+            graph = None
             if self.graphs and self.launch_counts["step"] and self._since_check == 0 \
                     and n_steps - done >= self.check_every:
+                graph = self._graph()
+            if graph is not None:
                 if cpu:
                     self._clock_np[0] = self.step_index
-                wp.capture_launch(self._graph())
+                wp.capture_launch(graph)
                 self.launch_counts["step"] += self.check_every
                 self.launch_counts["tick"] += self.check_every
                 self.graph_replays += 1
