@@ -391,9 +391,18 @@ def test_playback_page_has_a_timeline(browser, short_run_file, served):
         poll(lambda: pl.paused, what="pause")
         thumb = page.get_by_role("slider").first
         thumb.focus()
-        i0 = pl.index()
-        thumb.press("End")
-        poll(lambda: pl.index() == pl.source.n_frames - 1 != i0, what="the timeline to seek to the end")
+        # from the first frame (paused on the last one, a seek to the end would not move); a key
+        # press that lands while the server is still updating the slider can be lost: press again
+        def seek(key, want, what):
+            end = time.monotonic() + 30.0
+            while pl.index() != want:
+                assert time.monotonic() < end, f"timed out after 30 s waiting for {what}"
+                thumb.focus()
+                page.keyboard.press(key)
+                time.sleep(0.5)
+
+        seek("Home", 0, "the timeline to seek to the start")
+        seek("End", pl.source.n_frames - 1, "the timeline to seek to the end")
         poll(lambda: readout(page, "frame").startswith(f"{pl.source.n_frames} /"), what="the frame readout")
     finally:
         page.close()
