@@ -385,27 +385,39 @@ def test_playback_page_has_a_timeline(browser, short_run_file, served):
     served[0].pause()  # the live run of the other tests would share the two cores with this one
     pl = Player(FileSource(short_run_file), loop=True)
     v = ViserViewer(pl, port=0).start()
-    page = open_page(browser, v.url)
-    try:
-        page.get_by_role("button", name="Pause").click()
-        poll(lambda: pl.paused, what="pause")
-        thumb = page.get_by_role("slider").first
-        thumb.focus()
-        # from the first frame (paused on the last one, a seek to the end would not move); a key
-        # press that lands while the server is still updating the slider can be lost: press again
-        def seek(key, want, what):
-            end = time.monotonic() + 30.0
-            while pl.index() != want:
-                assert time.monotonic() < end, f"timed out after 30 s waiting for {what}"
-                thumb.focus()
-                page.keyboard.press(key)
-                time.sleep(0.5)
 
-        seek("Home", 0, "the timeline to seek to the start")
-        seek("End", pl.source.n_frames - 1, "the timeline to seek to the end")
-        poll(lambda: readout(page, "frame").startswith(f"{pl.source.n_frames} /"), what="the frame readout")
+    def seek(page, thumb, key, want, timeout=10.0):
+        """Press ``key`` on the timeline until the player is at frame ``want`` (a press that
+        lands while the page still takes the server's slider updates can be lost)."""
+        end = time.monotonic() + timeout
+        while pl.index() != want:
+            if time.monotonic() > end:
+                return False
+            thumb.focus()
+            page.keyboard.press(key)
+            time.sleep(0.5)
+        return True
+
+    try:
+        # a fresh page up to three times: about 1 page load in 12 here ignores the keys
+        # (seen only in headless chromium on the 2-core VM; not understood yet)
+        for attempt in range(3):
+            page = open_page(browser, v.url)
+            try:
+                if not pl.paused:
+                    page.get_by_role("button", name="Pause").click()
+                    poll(lambda: pl.paused, what="pause")
+                thumb = page.get_by_role("slider").first
+                # from the first frame: paused on the last one, a seek to the end would not move
+                if seek(page, thumb, "Home", 0) and seek(page, thumb, "End", pl.source.n_frames - 1):
+                    poll(lambda: readout(page, "frame").startswith(f"{pl.source.n_frames} /"),
+                         what="the frame readout")
+                    break
+            finally:
+                page.close()
+        else:
+            raise AssertionError("the timeline did not seek to the start and the end on three page loads")
     finally:
-        page.close()
         v.stop()
         served[0].resume()
 
