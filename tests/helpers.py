@@ -158,6 +158,19 @@ def check_worlds_apart(sim):
     return n_touch
 
 
+def turn_and_check_worlds_apart(sim, scenes, settle_steps, looks, every):
+    """Turn every world at its speed, step ``settle_steps`` (the balls land on each other), then
+    ``looks`` times ``every`` steps, checking the worlds apart after each; returns the touching
+    pairs checked in all."""
+    sim.set_omega([s.omega() for s in scenes])
+    sim.step(settle_steps)
+    touching = 0
+    for _ in range(looks):
+        sim.step(every)
+        touching += check_worlds_apart(sim)
+    return touching
+
+
 def _speeds(n):
     return [40.0 + 50.0 * k / max(1, n - 1) for k in range(n)]
 

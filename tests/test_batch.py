@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import warpmill.model
-from helpers import batch_scenes, check_worlds_apart
+from helpers import batch_scenes, turn_and_check_worlds_apart
 from warpmill.engine import Simulation
 
 @pytest.mark.parametrize("max_cells", [None, 64])
@@ -22,12 +22,7 @@ def test_many_worlds_never_meet(monkeypatch, max_cells):
     sim = Simulation(scenes, threads=1)
     if max_cells:
         assert np.prod(sim.model.grid_dims) <= max_cells
-    sim.set_omega([s.omega() for s in scenes])
-    sim.step(3000)  # the balls land on each other
-    touching = 0
-    for _ in range(4):
-        sim.step(1000)
-        touching += check_worlds_apart(sim)
+    touching = turn_and_check_worlds_apart(sim, scenes, 3000, 4, 1000)
     assert touching > 40 * 10  # many contacts were checked
 
 
@@ -51,12 +46,7 @@ def test_64_worlds_equal_64_single_runs():
 def test_thousand_worlds_2000_steps_never_meet():
     scenes = batch_scenes(1000)
     sim = Simulation(scenes)
-    sim.set_omega([s.omega() for s in scenes])
-    sim.step(3000)  # the balls land on each other
-    touching = 0
-    for _ in range(4):
-        sim.step(500)
-        touching += check_worlds_apart(sim)
+    touching = turn_and_check_worlds_apart(sim, scenes, 3000, 4, 500)
     assert touching > 1000 * 10
     x = sim.state_numpy()[0]
     assert np.all(np.hypot(x[:, 0], x[:, 1]) < 0.1)  # every ball stays inside its own shell

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from helpers import assert_same_run, batch_scenes, check_worlds_apart, scene
+from helpers import assert_same_run, batch_scenes, scene, turn_and_check_worlds_apart
 from warpmill.engine import Simulation
 
 wp.init()
@@ -32,12 +32,7 @@ def test_cuda_graph_replay_equals_step_by_step(dim):
 def test_cuda_thousand_worlds_never_meet():
     scenes = [s.with_overrides(['run.device="cuda:0"']) for s in batch_scenes(1000)]
     sim = Simulation(scenes)
-    sim.set_omega([s.omega() for s in scenes])
-    sim.step(3000)
-    touching = 0
-    for _ in range(4):
-        sim.step(500)
-        touching += check_worlds_apart(sim)
+    touching = turn_and_check_worlds_apart(sim, scenes, 3000, 4, 500)
     assert touching > 1000 * 10
     x = sim.state_numpy()[0]
     assert np.all(np.hypot(x[:, 0], x[:, 1]) < 0.1)
