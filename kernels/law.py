@@ -70,7 +70,9 @@ def make_law(float_t, friction: bool, clip_normal: bool):
         out = ContactOut()
         vn = wp.dot(v_rel, n)
         v_app = -vn
-        c_n = float_t(2.0) * zeta * wp.sqrt(m_eff * k_n)
+        # one square root serves both dashpots: c = 2 zeta sqrt(m* k)
+        sqrt_m = wp.sqrt(m_eff)
+        c_n = float_t(2.0) * zeta * sqrt_m * wp.sqrt(k_n)
         f_n = k_n * overlap + c_n * v_app
         if wp.static(clip_normal):
             if clip > zero:
@@ -82,26 +84,30 @@ def make_law(float_t, friction: bool, clip_normal: bool):
         out.diss_t = zero
         if wp.static(friction):
             v_t = v_rel - n * vn
-            h_len = wp.length(hist)
-            h = hist - n * wp.dot(hist, n)
-            h_proj = wp.length(h)
-            if h_proj > zero:
-                h = h * (h_len / h_proj)
+            # rotate the spring onto the tangent plane, keeping its length (skipped while it is zero)
+            h_len2 = wp.dot(hist, hist)
+            h = hist
+            if h_len2 > zero:
+                h = hist - n * wp.dot(hist, n)
+                h_proj2 = wp.dot(h, h)
+                if h_proj2 > zero:
+                    h = h * wp.sqrt(h_len2 / h_proj2)
             h_new = h + v_t * dt
-            c_t = float_t(2.0) * zeta * wp.sqrt(m_eff * k_s)
+            c_t = float_t(2.0) * zeta * sqrt_m * wp.sqrt(k_s)
             f_t = -k_s * h_new - c_t * v_t
             f_max = zero
             if f_n > zero:
                 f_max = mu * f_n
-            ft_len = wp.length(f_t)
-            if ft_len > f_max:
+            ft2 = wp.dot(f_t, f_t)
+            if ft2 > f_max * f_max:
+                ft_len = wp.sqrt(ft2)
                 if ft_len > zero:
                     f_t = f_t * (f_max / ft_len)
                 if k_s > zero:
                     h_new = -f_t / k_s
                 else:
                     h_new = vec3(zero, zero, zero)
-            e_old = half * k_s * h_len * h_len
+            e_old = half * k_s * h_len2
             e_new = half * k_s * wp.dot(h_new, h_new)
             out.diss_t = -wp.dot(f_t, v_t) * dt - (e_new - e_old)
             out.energy = out.energy + e_new
