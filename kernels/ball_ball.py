@@ -1,8 +1,17 @@
 """Ball-ball contacts through the Verlet list, and the O(N^2) oracle.
 
-Each side of a pair keeps its own copy of the pair's tangential history (in its
-list row); the copies evolve as mirror images.  The pair's energies are booked
-half on each side; its collision event is tracked on the i < j side only.
+Two ways over one pair law (``pair_law``):
+
+- full list (GPU): ball i's row holds all its partners; each pair is computed from both
+  sides and thread i writes ball i only (no atomics, the result independent of the launch
+  order).  Each side keeps its own copy of the pair's tangential history (in its row);
+  the copies evolve as mirror images.
+- half list (CPU, ``Features.half_list``): row i holds the partners j > i; the pair pass
+  computes each pair once and adds its force to both balls (``PairSums``, one part per
+  CPU thread's range), so the law runs once a pair, as Newton's third law allows.
+
+The pair's energies are booked half on each side; its collision event is tracked on the
+i < j side only.
 """
 
 
@@ -19,11 +28,62 @@ from .types import make_types
 
 
 @functools.cache
-def make_ball_ball(feat: Features):
+def make_pair_funcs(feat: Features):
+    """(pair_law, ended_spring): the physics of one touching pair, shared by the gather of a
+    full list, the pair pass of a half list and the O(N^2) oracle."""
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    Accum, _new_accum, add, min_image, contact_law = make_common(feat)
+    _Accum, _new_accum, _add, _min_image, contact_law = make_common(feat)
+
+    @wp.func
+    def pair_law(
+        d: vec3,
+        dist2: float_t,
+        rsum: float_t,
+        ri: float_t,
+        rj: float_t,
+        vi: vec3,
+        wi: vec3,
+        mi: float_t,
+        vj: vec3,
+        wj: vec3,
+        mj: float_t,
+        hist: vec3,
+        mat: T.Material,
+        dt: float_t,
+    ):
+        """Ball i touching ball j (``d`` = x_i - x_j, |d|^2 = ``dist2`` < ``rsum``^2): the law's
+        output for ball i, its lever arm and ball j's (from each centre to the contact
+        point), and the normal relative velocity."""
+        half = float_t(0.5)
+        dist = wp.sqrt(dist2)
+        n = d / dist
+        overlap = rsum - dist
+        arm_i = -n * (ri - half * overlap)
+        arm_j = n * (rj - half * overlap)
+        v_rel = vi + wp.cross(wi, arm_i) - (vj + wp.cross(wj, arm_j))
+        m_eff = mi * mj / (mi + mj)
+        out = contact_law(n, overlap, v_rel, hist, m_eff, mat.k_n, mat.k_s, mat.zeta, mat.mu, mat.clip, dt)
+        return out, arm_i, arm_j, wp.dot(v_rel, n), m_eff
+
+    @wp.func
+    def ended_spring(h: vec3, k_s: float_t) -> float_t:
+        """Energy of a tangential spring whose contact ended [J] (lost)."""
+        return float_t(0.5) * k_s * wp.dot(h, h)
+
+    return pair_law, ended_spring
+
+
+@functools.cache
+def make_ball_ball(feat: Features):
+    """ball_ball: ball i's contacts through a full list row (gather: each pair is computed
+    from both sides, and thread i writes ball i only)."""
+    float_t = feat.float_t
+    vec3 = feat.vec3
+    T = make_types(feat)
+    Accum, _new_accum, add, min_image, _law = make_common(feat)
+    pair_law, ended_spring = make_pair_funcs(feat)
     ev_f = make_event_funcs()
 
     @wp.func
@@ -58,35 +118,21 @@ def make_ball_ball(feat: Features):
             rsum = ri + rj
             dist2 = wp.dot(d, d)
             if dist2 < rsum * rsum and dist2 > zero:
-                dist = wp.sqrt(dist2)
-                n = d / dist
-                overlap = rsum - dist
-                arm_i = -n * (ri - half * overlap)
-                arm_j = n * (rj - half * overlap)
-                vj = state_in.vc[j]
-                wj = state_in.wc[j]
-                v_rel = vi + wp.cross(wi, arm_i) - (vj + wp.cross(wj, arm_j))
-                mj = model.mass[j]
-                m_eff = mi * mj / (mi + mj)
-                out = contact_law(n, overlap, v_rel, nlist.hist[i, k], m_eff, mat.k_n, mat.k_s, mat.zeta, mat.mu,
-                                  mat.clip, dt)
+                out, arm_i, _arm_j, vn, m_eff = pair_law(d, dist2, rsum, ri, rj, vi, wi, mi, state_in.vc[j],
+                                                         state_in.wc[j], model.mass[j], nlist.hist[i, k], mat, dt)
                 acc = add(acc, out, arm_i, half)
                 if wp.static(feat.friction):
                     nlist.hist[i, k] = out.hist
                 if wp.static(feat.events):
                     if i < j:
-                        vn = wp.dot(v_rel, n)
                         nlist.events[i, k] = ev_f.touch(nlist.events[i, k], False, t_now,
                                                         wp.float64(half * m_eff * vn * vn),
                                                         wp.float64(out.diss_n), wp.float64(out.diss_t))
             else:
                 leftover = zero
                 if wp.static(feat.friction):
-                    h = nlist.hist[i, k]
-                    h2 = wp.dot(h, h)
-                    if h2 > zero:
-                        # the spring's leftover energy is lost when the contact ends
-                        leftover = half * mat.k_s * h2
+                    leftover = ended_spring(nlist.hist[i, k], mat.k_s)
+                    if leftover > zero:
                         acc.diss_t = acc.diss_t + half * leftover
                         nlist.hist[i, k] = vec3(zero, zero, zero)
                 if wp.static(feat.events):
@@ -96,6 +142,90 @@ def make_ball_ball(feat: Features):
         return acc
 
     return ball_ball
+
+
+@functools.cache
+def make_pair_kernel(feat: Features):
+    """The pair pass of a half list (``Features.half_list``): each pair of ball i's row (j > i)
+    computed once, its force added to ball i and, reversed, to ball j, in ball i's part of the
+    PairSums.  It runs over ``order`` (the active balls, part 0 then part 1); the step kernel
+    then reads the sums."""
+    float_t = feat.float_t
+    vec3 = feat.vec3
+    T = make_types(feat)
+    _Accum, _new_accum, _add, min_image, _law = make_common(feat)
+    pair_law, ended_spring = make_pair_funcs(feat)
+    ev_f = make_event_funcs()
+
+    @wp.kernel(module="unique")
+    def pairs(
+        offset: int,
+        order: wp.array(dtype=int),
+        flag_slot: int,
+        clock: wp.array(dtype=int),
+        model: T.Model,
+        state_in: T.State,
+        nlist: T.NeighborList,
+        acc_out: T.Accumulators,
+        sums: T.PairSums,
+    ):
+        i = order[wp.tid() + offset]
+        part = model.pair_part[i]
+        half = float_t(0.5)
+        zero = float_t(0.0)
+        dt = model.dt
+        t_now = wp.float64(dt) * wp.float64(clock[0])
+        w = model.ball_world[i]
+        mat = model.material[w * 2 + PAIR_BALL_BALL]
+        xi = state_in.x[i]
+        vi = state_in.vc[i]
+        wi = state_in.wc[i]
+        ri = model.radius[i]
+        mi = model.mass[i]
+        period = model.world_length[w]
+        f_i = vec3(zero, zero, zero)
+        t_i = vec3(zero, zero, zero)
+        e_i = vec3(zero, zero, zero)
+        count = wp.min(nlist.count[i], nlist.nbr.shape[1])
+        for k in range(count):
+            j = nlist.nbr[i, k]
+            d = min_image(xi - state_in.x[j], period)
+            rj = model.radius[j]
+            rsum = ri + rj
+            dist2 = wp.dot(d, d)
+            if dist2 < rsum * rsum and dist2 > zero:
+                out, arm_i, arm_j, vn, m_eff = pair_law(d, dist2, rsum, ri, rj, vi, wi, mi, state_in.vc[j],
+                                                        state_in.wc[j], model.mass[j], nlist.hist[i, k], mat, dt)
+                e = vec3(half * out.diss_n, half * out.diss_t, half * out.energy)
+                f_i = f_i + out.force
+                t_i = t_i + wp.cross(arm_i, out.force)
+                e_i = e_i + e
+                sums.force[part, j] = sums.force[part, j] - out.force
+                sums.torque[part, j] = sums.torque[part, j] + wp.cross(arm_j, -out.force)
+                sums.energy[part, j] = sums.energy[part, j] + e
+                if wp.static(feat.friction):
+                    nlist.hist[i, k] = out.hist
+                if wp.static(feat.events):
+                    nlist.events[i, k] = ev_f.touch(nlist.events[i, k], False, t_now,
+                                                    wp.float64(half * m_eff * vn * vn),
+                                                    wp.float64(out.diss_n), wp.float64(out.diss_t))
+            else:
+                leftover = zero
+                if wp.static(feat.friction):
+                    leftover = ended_spring(nlist.hist[i, k], mat.k_s)
+                    if leftover > zero:
+                        e = vec3(zero, half * leftover, zero)
+                        e_i = e_i + e
+                        sums.energy[part, j] = sums.energy[part, j] + e
+                        nlist.hist[i, k] = vec3(zero, zero, zero)
+                if wp.static(feat.events):
+                    nlist.events[i, k] = ev_f.close(nlist.events[i, k], wp.float64(leftover), acc_out.ev_buf,
+                                                    acc_out.ev_count, flag_slot, KIND_BALL_BALL, w, i, j, t_now)
+        sums.force[part, i] = sums.force[part, i] + f_i
+        sums.torque[part, i] = sums.torque[part, i] + t_i
+        sums.energy[part, i] = sums.energy[part, i] + e_i
+
+    return pairs
 
 
 @functools.cache

@@ -32,6 +32,11 @@ class Features:
     """Log every collision event (first touch to separation) for impact energy spectra."""
     ball_ball: bool = True
     """Ball-ball contacts; off only in the benchmark's kernels that time what each term costs."""
+    half_list: bool = False
+    """Each ball-ball pair computed once (the CPU's way): a list row holds only the partners
+    j > i, a pair pass adds each pair's force to both balls (``PairSums``), the step reads
+    the sums.  False: full rows, each pair computed from both sides, gather only (the GPU's
+    way: no write to another ball, no atomics)."""
 
     @property
     def liner_slots(self) -> bool:
@@ -53,6 +58,8 @@ class Features:
                 parts.append(name)
         if self.integrator != "verlet":
             parts.append(self.integrator)
+        if self.half_list:
+            parts.append("half-list")
         if not self.ball_ball:
             parts.append("no-ball-ball")
         return "-".join(parts)

@@ -1,6 +1,7 @@
 """Neighbour search: Warp hash grid plus a Verlet list with a skin.
 
-A pair (i, j) of one world enters ball i's list when |x_i - x_j| < r_i + r_j + skin.
+A pair (i, j) of one world enters ball i's list when |x_i - x_j| < r_i + r_j + skin
+(in a half list, ``Features.half_list``, only when j > i: each pair is listed once).
 The list is rebuilt when a ball has moved more than skin / 2 since the last build
 (then no pair can come into contact unseen).  Each row has a fixed capacity;
 ``nbr_count`` holds the true count even past the capacity, so the host sees an
@@ -45,6 +46,13 @@ def make_neighbor_kernels(feat: Features):
         i = wp.tid()
         p = x_in[i]
         pts_out[i] = wp.vec3(float(p[0]), float(p[1]), float(p[2])) + world_origin[ball_world[i]]
+
+    @wp.func
+    def partner(i: int, j: int) -> bool:
+        """Whether j may enter ball i's row: any other ball, or in a half list only j > i."""
+        if wp.static(feat.half_list):
+            return j > i
+        return j != i
 
     @wp.func
     def add_candidate(
@@ -107,19 +115,19 @@ def make_neighbor_kernels(feat: Features):
         p = pts[i]
         w = model.ball_world[i]
         for j in wp.hash_grid_query(grid, p, query_r):
-            if j != i and model.ball_world[j] == w:
+            if partner(i, j) and model.ball_world[j] == w:
                 count = add_candidate(i, j, zero, xi, ri, skin, count, x_in, model.radius, list_old, old_count, list_new)
         if wp.static(feat.periodic):
             period = model.world_length[w]
             reach = ri + r_max + skin
             if xi[2] < reach:
                 for j in wp.hash_grid_query(grid, p + wp.vec3(0.0, 0.0, float(period)), query_r):
-                    if j != i and model.ball_world[j] == w:
+                    if partner(i, j) and model.ball_world[j] == w:
                         count = add_candidate(i, j, period, xi, ri, skin, count, x_in, model.radius, list_old,
                                               old_count, list_new)
             if xi[2] > period - reach:
                 for j in wp.hash_grid_query(grid, p - wp.vec3(0.0, 0.0, float(period)), query_r):
-                    if j != i and model.ball_world[j] == w:
+                    if partner(i, j) and model.ball_world[j] == w:
                         count = add_candidate(i, j, -period, xi, ri, skin, count, x_in, model.radius, list_old,
                                               old_count, list_new)
         list_new.count[i] = count
@@ -143,7 +151,7 @@ def make_neighbor_kernels(feat: Features):
         old_count = wp.min(list_old.count[i], list_old.nbr.shape[1])
         count = int(0)
         for j in range(x_in.shape[0]):
-            if j != i and model.ball_world[j] == w:
+            if partner(i, j) and model.ball_world[j] == w:
                 shift = float_t(0.0)
                 if wp.static(feat.periodic):
                     period = model.world_length[w]

@@ -1,8 +1,10 @@
 """The fused time step: contacts of one ball, then its integration.
 
-One launch per step, ``step(clock, model, state_in, nlist, walls, acc, state_out)``
+One launch per step, ``step(clock, model, state_in, nlist, walls, acc, state_out, sums)``
 (the structs of ``types.py``), advances a range of balls ``[offset, offset + dim)`` of all
-worlds: ball-ball contacts through the Verlet list, ball-liner contacts in the
+worlds: ball-ball contacts through the Verlet list (a full list's row gathered here;
+a half list's pairs added up by the pair pass before, ``ball_ball.py``, read here from
+``sums``), ball-liner contacts in the
 rotating liner frame, gravity, integration (state_in -> state_out), the
 per-ball energy and torque accumulators, and the rebuild test of the Verlet
 list.  The kernel is generated for the scene's ``Features``.
@@ -22,6 +24,7 @@ from .types import make_types
 @functools.cache
 def make_step_kernel(feat: Features):
     float_t = feat.float_t
+    vec3 = feat.vec3
     integrate, predict = make_integrator(feat)
     f = make_contact_funcs(feat)
 
@@ -39,6 +42,7 @@ def make_step_kernel(feat: Features):
         walls: T.WallContacts,
         acc_out: T.Accumulators,
         state_out: T.State,
+        sums: T.PairSums,
     ):
         i = wp.tid() + offset
         step_index = clock[0]
@@ -62,7 +66,20 @@ def make_step_kernel(feat: Features):
         vc = state_in.vc[i]
         wc = state_in.wc[i]
         acc = f.new_accum(model.gravity * mi)
-        if wp.static(feat.ball_ball):
+        if wp.static(feat.ball_ball and feat.half_list):
+            # the pair pass added this ball's pairs up (part 0, then part 1); clear for the next step
+            zero3 = vec3(float_t(0.0), float_t(0.0), float_t(0.0))
+            for part in range(2):
+                acc.force = acc.force + sums.force[part, i]
+                acc.torque = acc.torque + sums.torque[part, i]
+                e = sums.energy[part, i]
+                acc.diss_n = acc.diss_n + e[0]
+                acc.diss_t = acc.diss_t + e[1]
+                acc.energy = acc.energy + e[2]
+                sums.force[part, i] = zero3
+                sums.torque[part, i] = zero3
+                sums.energy[part, i] = zero3
+        if wp.static(feat.ball_ball and not feat.half_list):
             acc = f.ball_ball(i, w, xi, vc, wc, ri, mi, period, model.material[w * 2 + PAIR_BALL_BALL], model,
                               state_in, nlist, acc_out, flag_slot, t_now, acc)
         if wp.static(feat.shell or feat.segments or feat.endwalls):

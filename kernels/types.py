@@ -24,6 +24,7 @@ class Types(NamedTuple):
     NeighborList: type
     WallContacts: type
     Accumulators: type
+    PairSums: type
 
 
 @functools.cache
@@ -64,6 +65,9 @@ def make_types(feat: Features) -> Types:
         """1 / moment of inertia [1/(kg m^2)], (n,)."""
         ball_world: wp.array(dtype=int)
         """World of each ball, (n,)."""
+        pair_part: wp.array(dtype=int)
+        """Part of the half list's pair sums a ball's pairs go to: the parity of its index
+        within its world, (n,) (so a world sums as it does alone, and two threads balance)."""
         world_omega: wp.array(dtype=wp.float64)
         """Liner angular velocity about +z [rad/s], (w,)."""
         world_theta0: wp.array(dtype=wp.float64)
@@ -123,7 +127,7 @@ def make_types(feat: Features) -> Types:
         """The Verlet list: for each ball, the balls of its world within cut-off at the last build."""
 
         nbr: wp.array2d(dtype=int)
-        """Partner indices, (n, cap)."""
+        """Partner indices, (n, cap); in a half list only the partners j > i."""
         count: wp.array(dtype=int)
         """Partners found, (n,); may exceed cap, which the host sees and grows the rows."""
         hist: wp.array2d(dtype=vec3)
@@ -165,4 +169,21 @@ def make_types(feat: Features) -> Types:
         ev_count: wp.array(dtype=int)
         """Events written per row, (2,)."""
 
-    return Types(Material, Model, State, NeighborList, WallContacts, Accumulators)
+    @wp.struct
+    class PairSums:
+        """What the pair pass of a half list adds up for each ball (``Features.half_list``), in
+        two parts: part p holds the sums of the pairs whose lower ball i has
+        ``Model.pair_part[i]`` = p.  A CPU thread runs the balls of one part, so two threads
+        never write one element, and the sums, each in the order of i, added part 0 then
+        part 1, do not depend on the number of threads.  The step reads them and sets them
+        back to zero."""
+
+        force: wp.array2d(dtype=vec3)
+        """Contact force [N], (2, n)."""
+        torque: wp.array2d(dtype=vec3)
+        """Contact torque about the ball's centre [N m], (2, n)."""
+        energy: wp.array2d(dtype=vec3)
+        """(normal dissipation, tangential dissipation, elastic energy) [J], each pair half on
+        each side, (2, n)."""
+
+    return Types(Material, Model, State, NeighborList, WallContacts, Accumulators, PairSums)

@@ -34,18 +34,21 @@ def _pair_sets(sim):
     return rows
 
 
+@pytest.mark.parametrize("pair_list", ["half", "full"])
 @pytest.mark.parametrize("dim", DIMS)
-def test_grid_list_equals_brute_force(dim):
+def test_grid_list_equals_brute_force(dim, pair_list):
     rng = np.random.default_rng(3)
     n = {"2d": 60, "slab": 250, "3d": 400}[dim]
     x = _random_charge(dim, n, rng)
     s = scene(dim)
-    a = Simulation(s, positions=x, threads=1, neighbor="grid", nbr_capacity=2, overlaps="allow")
-    b = Simulation(s, positions=x, threads=1, neighbor="brute", overlaps="allow")
+    a = Simulation(s, positions=x, threads=1, neighbor="grid", nbr_capacity=2, overlaps="allow", pair_list=pair_list)
+    b = Simulation(s, positions=x, threads=1, neighbor="brute", overlaps="allow", pair_list=pair_list)
     sa, sb = _pair_sets(a), _pair_sets(b)
     assert sa == sb
     assert sum(len(p) for p in sa) > n  # the charge is dense: many pairs
-    assert a.nbr_cap >= max(len(p) for p in sa)  # grew from 2 without dropping any
+    rows = a.lists[a.nlist].count.numpy()
+    assert a.nbr_cap >= rows.max()  # grew from 2 without dropping any
+    assert rows.sum() == sum(len(p) for p in sa) // (2 if pair_list == "half" else 1)  # a half list: once a pair
     if dim == "slab":
         # pairs across the periodic boundary are found
         z = x[:, 2]
@@ -53,8 +56,9 @@ def test_grid_list_equals_brute_force(dim):
         assert across
 
 
+@pytest.mark.parametrize("pair_list", ["half", "full"])
 @pytest.mark.parametrize("dim", DIMS)
-def test_list_forces_equal_all_pairs_oracle(dim):
+def test_list_forces_equal_all_pairs_oracle(dim, pair_list):
     rng = np.random.default_rng(5)
     n = {"2d": 60, "slab": 250, "3d": 400}[dim]
     x = _random_charge(dim, n, rng)
@@ -64,7 +68,7 @@ def test_list_forces_equal_all_pairs_oracle(dim):
         v[:, 2] = 0
         w[:, :2] = 0
     s = scene(dim, **{"mill.gravity": 0.0})
-    sim = Simulation(s, positions=x, velocities=v, spins=w, threads=1, overlaps="allow")
+    sim = Simulation(s, positions=x, velocities=v, spins=w, threads=1, overlaps="allow", pair_list=pair_list)
     sim.step(1)
     f_list = sim.force.numpy().astype(np.float64)
     t_list = sim.torque.numpy().astype(np.float64)

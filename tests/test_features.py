@@ -14,9 +14,10 @@ def _frictionless_drum():
                           "materials.ball_liner.friction": 0.0, "media.count": 30})
 
 
-def test_plain_frictionless_drum_builds_and_launches_only_what_it_uses():
+@pytest.mark.parametrize("pair_list", ["half", "full"])
+def test_plain_frictionless_drum_builds_and_launches_only_what_it_uses(pair_list):
     s = _frictionless_drum()
-    sim = Simulation(s, threads=1)
+    sim = Simulation(s, threads=1, pair_list=pair_list)
     f = sim.features
     assert (f.dim, f.friction, f.shell, f.segments, f.endwalls, f.periodic, f.events) == (
         3, False, True, False, True, False, False)
@@ -25,8 +26,11 @@ def test_plain_frictionless_drum_builds_and_launches_only_what_it_uses():
     sim.step(300)
     kernels = sim.kernel_report()["kernels"]
     clock = {"tick"} if sim.graphs else set()  # a graph advances the step clock on the device
-    assert set(kernels) == {"grid_points", "hash_grid_build", "build_list_grid", "step"} | clock
+    pairs = {"pairs"} if pair_list == "half" else set()  # a half list's pair pass before each step
+    assert set(kernels) == {"grid_points", "hash_grid_build", "build_list_grid", "step"} | clock | pairs
     assert kernels["step"]["launches"] == 300
+    if pairs:
+        assert kernels["pairs"]["launches"] == 300
     assert kernels["build_list_grid"]["launches"] == sim.n_rebuilds
 
 
@@ -59,4 +63,4 @@ def test_absent_features_are_compiled_out():
     src = [k.module._run_codegen(dict(k.module.options), True)[0] for k in (plain, full)]
     for term in ("seg_param(", "h_new", "emit("):  # lifter faces, tangential spring, events
         assert term in src[1] and term not in src[0], term
-    assert len(src[0]) < 0.6 * len(src[1])
+    assert len(src[0]) < 0.7 * len(src[1])  # the rest is the shared preamble and the structs

@@ -19,6 +19,7 @@ from collections import Counter
 import numpy as np
 import warp as wp
 
+from warpmill.kernels.ball_ball import make_pair_kernel
 from warpmill.kernels.features import Features
 from warpmill.kernels.neighbors import make_neighbor_kernels
 from warpmill.kernels.step import make_step_kernel, tick
@@ -103,6 +104,7 @@ class Simulation:
         liner_slots: int = st.LINER_SLOTS,
         graphs: bool | None = None,
         compile_out: tuple = (),
+        pair_list: str | None = None,
     ):
         init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -114,8 +116,13 @@ class Simulation:
         off = {"ball_ball": False} if "ball_ball" in compile_out else {}
         if "liner" in compile_out:
             off.update(shell=False, segments=False, endwalls=False)
-        self.features: Features = dataclasses.replace(m.features, **off)
         self.device = wp.get_device(device or self.scenes[0].run.device)
+        if pair_list is None:
+            pair_list = "half" if self.device.is_cpu else "full"
+        if pair_list not in ("half", "full"):
+            raise ValueError(f"pair_list = {pair_list!r}: allowed 'half', 'full'")
+        off["half_list"] = pair_list == "half"
+        self.features: Features = dataclasses.replace(m.features, **off)
         self.float_t = self.features.float_t
         self.vec3 = self.features.vec3
         self.neighbor = neighbor
@@ -164,6 +171,10 @@ class Simulation:
         """Index of the current list in ``lists``."""
         self.acc = st.new_accumulators(T, ft, n, dev)
         """Accumulators, flags and the ended-event buffer (Accumulators)."""
+        self.half_list = self.features.half_list
+        self.sums = st.new_pair_sums(T, v3, n, self.half_list, dev)
+        """The half list's pair sums (PairSums)."""
+        self._set_pair_order(n)
         self.drain_every = DRAIN_EVERY
         self.event_log = EventLog(self)
         self._size_event_buffer()
@@ -176,6 +187,7 @@ class Simulation:
         self.grid_pts = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.k_grid_points, self.k_build_grid, self.k_build_brute = make_neighbor_kernels(self.features)
         self.k_step = make_step_kernel(self.features)
+        self.k_pairs = make_pair_kernel(self.features) if (self.half_list and self.features.ball_ball) else None
         self.ball_world_np = m.ball_world
         self.mass_world = np.bincount(m.ball_world, weights=m.mass, minlength=m.n_worlds)
         self._forget_launches()
@@ -210,21 +222,32 @@ class Simulation:
                 self.relax_overlaps()
 
     # ------------------------------------------------------------------ read-out of the list
-    def neighbor_pairs(self) -> tuple[np.ndarray, np.ndarray]:
-        """The Verlet list now as two index arrays (i, j): ball j is in ball i's row (balls of
-        the active worlds; a retired world's rows are no longer kept)."""
+    def _rows(self):
+        """(i, j, k) of the entries of the list's rows: ball j in ball i's row at column k
+        (balls of the active worlds; a retired world's rows are no longer kept)."""
         lst = self.lists[self.nlist]
         nb = lst.nbr.numpy()[: self.n_active]
         cnt = np.minimum(lst.count.numpy()[: self.n_active], nb.shape[1])
-        ii = np.repeat(np.arange(len(cnt)), cnt)
-        jj = nb[np.arange(nb.shape[1])[None, :] < cnt[:, None]]
+        ii, kk = np.nonzero(np.arange(nb.shape[1])[None, :] < cnt[:, None])
+        return ii, nb[ii, kk], kk
+
+    def neighbor_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The Verlet list now as two index arrays (i, j), each listed pair in both orders
+        (a half list's rows hold each pair once, a full list's twice)."""
+        ii, jj, _ = self._rows()
+        if self.half_list:
+            ii, jj = np.concatenate([ii, jj]), np.concatenate([jj, ii])
         return ii, jj
 
     def pair_springs(self) -> dict:
-        """Tangential springs of the listed pairs [m]: {(i, j): spring on ball i's side}."""
-        lst = self.lists[self.nlist]
-        nb, cnt, h = lst.nbr.numpy(), lst.count.numpy(), lst.hist.numpy().astype(np.float64)
-        return {(i, int(nb[i, k])): h[i, k] for i in range(len(cnt)) for k in range(min(cnt[i], nb.shape[1]))}
+        """Tangential springs of the listed pairs [m]: {(i, j): spring on ball i's side}, both
+        orders (a half list keeps the i < j side; ball j's is its mirror image, -spring)."""
+        ii, jj, kk = self._rows()
+        h = self.lists[self.nlist].hist.numpy().astype(np.float64)[ii, kk]
+        out = {(int(i), int(j)): hk for i, j, hk in zip(ii, jj, h)}
+        if self.half_list:
+            out.update({(int(j), int(i)): -hk for i, j, hk in zip(ii, jj, h)})
+        return out
 
     def max_overlap(self) -> float:
         """Largest ball-ball overlap now, as a fraction of the pair's mean diameter."""
@@ -276,7 +299,7 @@ class Simulation:
 
         parts = {"model": size(self.dmodel), "states": size(self.state) + size(self.state_next),
                  "neighbor_lists": sum(size(lst) for lst in self.lists), "liner_slots": size(self.walls),
-                 "accumulators": size(self.acc),
+                 "accumulators": size(self.acc), "pair_sums": size(self.sums),
                  "hash_grid": self.grid_pts.capacity + 8 * int(np.prod(self.model.grid_dims)) + 8 * self.model.n_balls}
         parts["total"] = sum(parts.values())
         parts["per_ball"] = parts["total"] / max(1, self.model.n_balls)
@@ -287,7 +310,8 @@ class Simulation:
         array the step kernel reads read once and each it writes written once (the state in
         and out, the model's per-ball arrays, the accumulators, the liner slots), and of the
         Verlet list the entries its rows hold now (partner index and spring read, spring
-        written; a partner's position and contact velocities come from the state read once).
+        written; a partner's position and contact velocities come from the state read once),
+        and a half list's pair sums.
         Over the card's bandwidth this is the memory floor of a step (``warpmill bench``)."""
         ft = 8 if self.features.float64 else 4
         v3 = 3 * ft
@@ -300,6 +324,9 @@ class Simulation:
         slots = self.n_slots * (4 + spring) if self.features.liner_slots else 0
         read = state + model + 3 * 8 + slots + v3 + entries * (4 + spring)  # + x_build
         write = state + acc + slots + entries * spring
+        if self.half_list:  # the pair sums (two parts): written by the pair pass, read and cleared by the step
+            read += 2 * 3 * v3
+            write += 2 * 2 * 3 * v3
         return read + write
 
     def kernel_report(self) -> dict:
@@ -372,6 +399,12 @@ class Simulation:
         self.nlist = 1 - self.nlist
         self.n_rebuilds += 1
 
+    def _set_pair_order(self, n_active: int):
+        """The order the pair pass runs the active balls in (part 0, then part 1) and where the
+        parts meet (one CPU thread each)."""
+        order, self.pair_at = st.pair_order(st.pair_parts(self.model.ball_world), n_active)
+        self.pair_order = wp.array(order, dtype=wp.int32, device=self.device)
+
     def _grow_neighbors(self, cap: int):
         for lst in self.lists:
             st.grow_neighbor_list(lst, cap, self.vec3, self.features.events)
@@ -390,25 +423,36 @@ class Simulation:
         self._launches = {}
         self._graphs = {}
 
-    def _step_launch(self, lst: int, off: int, cnt: int, slot: int):
-        """A recorded launch of the step kernel from the current State to the other, with
-        list ``lst``; recorded once, replayed with a new step index (cheap on the CPU)."""
-        key = (id(self.state), lst, slot)
+    def _recorded(self, name: str, kernel, inputs, key, off: int, cnt: int):
+        """A recorded launch of ``kernel`` (recorded once per ``key``, replayed with the step
+        index the clock holds: cheap on the CPU)."""
         rec = self._launches.get(key)
         if rec is None:
-            cmd = wp.launch(self.k_step, dim=cnt, device=self.device, record_cmd=True, inputs=self._step_inputs(
-                lst, off, slot, self.state, self.state_next))
+            cmd = wp.launch(kernel, dim=cnt, device=self.device, record_cmd=True, inputs=inputs)
             rec = self._launches[key] = [cmd, off, cnt]
         elif rec[1:] != [off, cnt]:  # the two threads' split moved
             rec[0].set_dim(cnt)
             rec[0].set_param_at_index(0, off)
             rec[1:] = [off, cnt]
         rec[0].launch()
-        self.launch_counts["step"] += 1
+        self.launch_counts[name] += 1
+
+    def _step_launch(self, lst: int, off: int, cnt: int, slot: int):
+        """The step kernel from the current State to the other, with list ``lst``."""
+        self._recorded("step", self.k_step, self._step_inputs(lst, off, slot, self.state, self.state_next),
+                       ("step", id(self.state), lst, slot), off, cnt)
+
+    def _pair_launch(self, lst: int, off: int, cnt: int, slot: int):
+        """The half list's pair pass over the current State, with list ``lst``."""
+        self._recorded("pairs", self.k_pairs, self._pair_inputs(lst, off, slot, self.state),
+                       ("pairs", id(self.state), lst, slot), off, cnt)
 
     def _step_inputs(self, lst, off, slot, s_in, s_out):
         return [off, slot, self.clock, self.float_t(self.trigger), self.dmodel, s_in, self.lists[lst], self.walls,
-                self.acc, s_out]
+                self.acc, s_out, self.sums]
+
+    def _pair_inputs(self, lst, off, slot, s_in):
+        return [off, self.pair_order, slot, self.clock, self.dmodel, s_in, self.lists[lst], self.acc, self.sums]
 
     def _graph(self):
         """The graph of ``check_every`` steps from the current State with the current list
@@ -421,6 +465,9 @@ class Simulation:
             try:
                 with wp.ScopedCapture(device=self.device) as cap:
                     for _ in range(self.check_every):
+                        if self.k_pairs is not None:
+                            wp.launch(self.k_pairs, dim=n, device=self.device,
+                                      inputs=self._pair_inputs(self.nlist, 0, 0, a))
                         wp.launch(self.k_step, dim=n, device=self.device,
                                   inputs=self._step_inputs(self.nlist, 0, 0, a, b))
                         wp.launch(tick, dim=1, device=self.device, inputs=[self.clock])
@@ -476,12 +523,17 @@ class Simulation:
                 wp.capture_launch(graph)
                 self.launch_counts["step"] += self.check_every
                 self.launch_counts["tick"] += self.check_every
+                if self.k_pairs is not None:
+                    self.launch_counts["pairs"] += self.check_every
                 self.graph_replays += 1
                 k = self.check_every
             else:
                 lst = self.nlist
                 if cpu:
                     self._clock_np[0] = self.step_index
+                if self.k_pairs is not None:
+                    self.split.run(lambda off, cnt, slot: self._pair_launch(lst, off, cnt, slot), self.k_pairs,
+                                   at=self.pair_at)
                 self.split.run(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step, timed=True)
                 if not cpu:
                     wp.launch(tick, dim=1, device=self.device, inputs=[self.clock])
@@ -532,6 +584,7 @@ class Simulation:
             self.event_log.retire(n_active)
         self.n_active = n_active
         self.split.reset(n_active)
+        self._set_pair_order(n_active)
         self._forget_launches()
 
     def set_omega(self, omega: np.ndarray | float):

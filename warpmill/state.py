@@ -105,6 +105,34 @@ def new_accumulators(T: Types, float_t, n: int, device):
     return acc
 
 
+def new_pair_sums(T: Types, vec3, n: int, half_list: bool, device):
+    """The pair pass's sums (two parts of n balls; (2, 1), never read, for a full list)."""
+    sums = T.PairSums()
+    shape = (2, n if half_list else 1)
+    sums.force = wp.zeros(shape, dtype=vec3, device=device)
+    sums.torque = wp.zeros(shape, dtype=vec3, device=device)
+    sums.energy = wp.zeros(shape, dtype=vec3, device=device)
+    return sums
+
+
+def pair_parts(ball_world: np.ndarray) -> np.ndarray:
+    """The pair-sum part of each ball: the parity of its index within its world (balls are
+    stored world by world)."""
+    bw = np.asarray(ball_world)
+    if not len(bw):
+        return np.zeros(0, dtype=np.int32)
+    first = np.searchsorted(bw, bw, side="left")
+    return ((np.arange(len(bw)) - first) % 2).astype(np.int32)
+
+
+def pair_order(parts: np.ndarray, n_active: int) -> tuple[np.ndarray, int]:
+    """The active balls ordered part 0 then part 1 (each ascending), and how many are in part 0:
+    the pair pass runs them in this order, one part per CPU thread."""
+    p = parts[:n_active]
+    zero, one = np.flatnonzero(p == 0), np.flatnonzero(p == 1)
+    return np.concatenate([zero, one]).astype(np.int32), len(zero)
+
+
 def device_model(T: Types, m, omega, theta0, float_t, vec3, device):
     """The Model struct on the device from the numpy model ``m`` (warpmill.model.Model), with
     the liners' speeds ``omega`` [rad/s] and angles at step 0 ``theta0`` [rad] per world."""
@@ -119,6 +147,7 @@ def device_model(T: Types, m, omega, theta0, float_t, vec3, device):
     d.inv_mass = arr(1.0 / m.mass, float_t)
     d.inv_inertia = arr(1.0 / m.inertia, float_t)
     d.ball_world = arr(m.ball_world.astype(np.int32), wp.int32)
+    d.pair_part = arr(pair_parts(m.ball_world), wp.int32)
     d.world_omega = arr(omega, wp.float64)
     d.world_theta0 = arr(theta0, wp.float64)
     d.world_shell_r = arr(m.world_shell_r, float_t)

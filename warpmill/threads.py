@@ -1,8 +1,10 @@
 """Two CPU threads over one launch: the balls split in two ranges, each launched by its
 own thread (Warp releases the GIL during a CPU launch).
 
-Every kernel is gather-only (thread i writes ball i only), so the result does not
-depend on where the split falls; it is moved so that both threads take as long.
+The step kernel is gather-only (thread i writes ball i only), so the result does not
+depend on where the split falls; it is moved so that both threads take as long.  The half
+list's pair pass writes both balls of a pair, into the part of the lower ball's range: it
+splits where its parts meet (``run(..., at=)``), the same for one thread and two.
 """
 
 from __future__ import annotations
@@ -35,11 +37,12 @@ class Split:
         """First ball of the second thread's range."""
         self._times = np.zeros(2)
 
-    def run(self, fn, kernel, timed: bool = False):
+    def run(self, fn, kernel, timed: bool = False, at: int | None = None):
         """``kernel``: the Warp kernel fn launches (its first call in the process runs on one
-        thread); ``timed``: the two halves' times feed ``balance``."""
-        n, half = self.n, self.at
-        if self.threads != 2 or n < 2:
+        thread); ``timed``: the two halves' times feed ``balance``; ``at``: split there
+        instead (a kernel whose parts must fall where the data says, the half list's pairs)."""
+        n, half = self.n, (self.at if at is None else int(at))
+        if self.threads != 2 or n < 2 or not 0 < half < n:
             fn(0, n, 0)
         elif id(kernel) not in _CALLED_ONCE:
             fn(0, half, 0)

@@ -1,0 +1,111 @@
+"""The half list (CPU default: each pair listed and computed once, its force added to both
+balls) against the full list (the GPU's way: each pair computed from both sides), which is
+its oracle: the same pairs, the same forces and springs, the same run."""
+
+import numpy as np
+import pytest
+
+from helpers import scene
+from warpmill.engine import Simulation
+from warpmill.state import pair_order, pair_parts
+
+DIMS = ["2d", "slab", "3d"]
+F64 = {"run.precision": "float64", "run.events": True}
+
+
+def _turned(dim, pair_list, steps):
+    s = scene(dim, **F64)
+    sim = Simulation(s, threads=1, pair_list=pair_list)
+    sim.step(steps // 2)
+    sim.set_omega(s.omega())
+    sim.step(steps - steps // 2)
+    return sim
+
+
+@pytest.mark.parametrize("dim", DIMS)
+def test_half_list_rows_hold_each_full_list_pair_once(dim):
+    half, full = _turned(dim, "half", 400), _turned(dim, "full", 400)
+    lst = half.lists[half.nlist]
+    nb, cnt = lst.nbr.numpy(), np.minimum(lst.count.numpy(), half.nbr_cap)
+    rows = [(i, int(j)) for i in range(len(cnt)) for j in nb[i, :cnt[i]]]
+    assert rows and all(j > i for i, j in rows)  # a row holds its partners j > i only
+    full_pairs = set(zip(*(a.tolist() for a in full.neighbor_pairs())))
+    assert set(rows) | {(j, i) for i, j in rows} == full_pairs
+    assert 2 * len(rows) == len(full_pairs)
+
+
+@pytest.mark.parametrize("dim", DIMS)
+def test_half_and_full_lists_run_alike(dim):
+    """Float64, a turning mill with lifters, friction and events: positions, springs, energies
+    and collision events of the two agree to round-off (only the order of the sums differs)."""
+    steps = 3000
+    half, full = _turned(dim, "half", steps), _turned(dim, "full", steps)
+    for a, b in zip(half.state_numpy(), full.state_numpy()):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, np.abs(b).max()))
+    sh, sf = half.pair_springs(), full.pair_springs()
+    touching = {p for p, h in sf.items() if np.any(h != 0)}
+    assert len(touching) >= 6  # lasting contacts with springs (each pair in both orders)
+    assert {p for p, h in sh.items() if np.any(h != 0)} == touching
+    for p in touching:
+        np.testing.assert_allclose(sh[p], sf[p], rtol=1e-6, atol=1e-15)
+    acc_h, acc_f = half.take_accumulators(), full.take_accumulators()
+    for a, b in zip(acc_h, acc_f):
+        np.testing.assert_allclose(a, b, rtol=1e-7)
+    ev_h, ev_f = half.take_events(close_open=True), full.take_events(close_open=True)
+    assert len(ev_h) == len(ev_f) > 0
+    key = ["kind", "i", "j", "t0"]
+    ev_h, ev_f = np.sort(ev_h, order=key), np.sort(ev_f, order=key)
+    for f in ("kind", "i", "j"):
+        np.testing.assert_array_equal(ev_h[f], ev_f[f])
+    for f in ("e_imp", "dn", "dt"):
+        np.testing.assert_allclose(ev_h[f], ev_f[f], rtol=1e-6, atol=1e-15)
+
+
+def test_pair_parts_are_the_parity_within_each_world():
+    """Part of a ball = parity of its index in its world, so a world sums its pairs as it does
+    alone; the pair pass runs part 0 then part 1; a batch of one-ball worlds has no part 1
+    (and is then never split over two threads)."""
+    bw = np.array([0, 0, 0, 1, 1, 2, 2, 2, 2])
+    np.testing.assert_array_equal(pair_parts(bw), [0, 1, 0, 0, 1, 0, 1, 0, 1])
+    order, n0 = pair_order(pair_parts(bw), 9)
+    np.testing.assert_array_equal(order, [0, 2, 3, 5, 7, 1, 4, 6, 8])
+    assert n0 == 5
+    order, n0 = pair_order(pair_parts(bw), 5)  # worlds 0 and 1 active
+    np.testing.assert_array_equal(order, [0, 2, 3, 1, 4])
+    assert n0 == 3
+    _, n0 = pair_order(pair_parts(np.arange(4)), 4)
+    assert n0 == 4
+
+
+def test_batch_of_one_ball_worlds_on_two_threads():
+    """Every ball in part 0: the pair pass must not be split (two threads would write one
+    part); one and two threads agree bit for bit."""
+    s = scene("2d", **{"media.count": 1})
+    out = []
+    for threads in (1, 2):
+        sim = Simulation([s] * 3, threads=threads)
+        sim.step(500)
+        out.append(sim.state_numpy()[0])
+    np.testing.assert_array_equal(out[0], out[1])
+
+
+def test_pair_pass_writes_only_the_part_of_the_balls_it_runs():
+    """What makes two threads safe: the pair pass over one part's balls writes the sums of that
+    part only (and every pair's force lands on both balls: with the other part's pairs not
+    run, the part's forces still sum to zero over the balls, Newton's third law)."""
+    import warp as wp
+
+    s = scene("slab", **{"run.precision": "float64"})
+    sim = Simulation(s, threads=1, pair_list="half")
+    sim.step(3000)  # a settling charge with many contacts
+    n, n0 = sim.n_active, sim.pair_at
+    for part, (off, cnt) in enumerate(((0, n0), (n0, n - n0))):
+        for arr in (sim.sums.force, sim.sums.torque, sim.sums.energy):
+            arr.zero_()
+        wp.launch(sim.k_pairs, dim=cnt, device=sim.device,
+                  inputs=[off, sim.pair_order, 0, sim.clock, sim.dmodel, sim.state, sim.lists[sim.nlist], sim.acc,
+                          sim.sums])
+        f, other = sim.sums.force.numpy(), 1 - part
+        assert np.abs(f[part]).max() > 0 and not np.any(f[other])
+        assert not np.any(sim.sums.torque.numpy()[other]) and not np.any(sim.sums.energy.numpy()[other])
+        np.testing.assert_allclose(f[part].sum(axis=0), 0.0, atol=1e-9 * np.abs(f[part]).max())
