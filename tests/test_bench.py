@@ -96,5 +96,9 @@ def test_terms_group_runs(monkeypatch, tmp_path):
     monkeypatch.setattr(bench, "TERMS", [case])
     res = bench.run_bench("cpu", steps=30, groups=["terms"], log=lambda s: None)
     (t,) = res["terms"]
-    assert set(t["kernels_us"]) == {"full", "no_liner", "no_ball_ball", "neither"}
+    assert set(t["variants_us"]) == {"full", "no_liner", "no_ball_ball", "neither"}
+    assert set(t["kernels_us"]) == {"pairs", "step", "neighbor_build"}  # CPU: the half list's pair pass
     assert t["balls"] == 30 and all(v > 0 for v in t["kernels_us"].values())
+    # the step is its kernels: the pair pass and the rest
+    assert t["step_us"] == pytest.approx(t["kernels_us"]["pairs"] + t["kernels_us"]["step"])
+    assert t["ball_ball_us"] == t["kernels_us"]["pairs"]

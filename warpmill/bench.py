@@ -200,6 +200,46 @@ def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: i
             "traffic_bytes_per_ball_step": traffic}
 
 
+def time_terms(scenes: list[Scene], charge: dict, device: str = "cpu", repeats: int = 100) -> dict:
+    """What each term of a step costs [us], each kernel timed on one frozen state of the
+    turning charge (``Simulation.kernel_times``): ball-ball (the half list's pair pass; on a
+    full list the step less the step built without ball-ball), ball-liner (the step less the
+    step built without the liner, on the same state), integration and the rest (the step
+    built without both), and one rebuild of the list.  Every variant restarts from the same
+    state of the warmed, turning charge and takes one step (springs one step old)."""
+    from .engine import Simulation
+
+    def sim_at(x, v, w, compile_out=()):
+        sim = Simulation(scenes, positions=x, velocities=v, spins=w, threads=1, overlaps="allow", device=device,
+                         compile_out=compile_out)
+        sim.set_omega([s.omega() for s in scenes])
+        sim.set_liner_angle(theta)
+        return sim
+
+    theta = charge["theta"]
+    warm = sim_at(charge["x"], charge["v"], charge["w"])
+    warm.step(WARM_STEPS)
+    theta, state = warm.liner_angle(), warm.state_numpy()
+    warm.close()
+    kt, steps = {}, {}
+    for name, co in (("full", ()), ("no_liner", ("liner",)), ("no_ball_ball", ("ball_ball",)),
+                     ("neither", ("liner", "ball_ball"))):
+        sim = sim_at(*state, compile_out=co)
+        sim.step(1)  # every variant from the same state, its springs one step old
+        t = sim.kernel_times(repeats)
+        if name == "full":
+            kt, half, n = t, sim.half_list, sim.model.n_balls
+        steps[name] = t["step"] + t.get("pairs", 0.0)
+        sim.close()
+    step = steps["full"]
+    out = {"balls": n, "pair_list": "half" if half else "full",
+           "kernels_us": {k: 1e6 * v for k, v in kt.items()}, "variants_us": {k: 1e6 * v for k, v in steps.items()},
+           "step_us": 1e6 * step, "ball_liner_us": 1e6 * (step - steps["no_liner"]),
+           "ball_ball_us": 1e6 * (kt["pairs"] if "pairs" in kt else step - steps["no_ball_ball"]),
+           "integration_and_rest_us": 1e6 * steps["neither"], "neighbor_build_us": 1e6 * kt["neighbor_build"]}
+    return out
+
+
 def measure_bandwidth(device: str, nbytes: int = 1 << 30, repeats: int = 20) -> float:
     """The card's device-to-device copy bandwidth [bytes/s], counting bytes read plus written
     (a 1 GiB copy, median of ``repeats``, timed with CUDA events)."""
@@ -269,16 +309,11 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
             scenes = scenes_of(case, device)
             log(f"terms: {case.name}")
             charge = settled_charge(scenes, device, log)
-            us = {}
-            for name, out in (("full", ()), ("no_liner", ("liner",)), ("no_ball_ball", ("ball_ball",)),
-                              ("neither", ("liner", "ball_ball"))):
-                us[name] = time_case(scenes, charge, device, 1, steps, out)["phases_us_per_step"]["step_kernel_and_host"]
-            r = {"case": case.name, "balls": len(charge["x"]), "step_us": us["full"],
-                 "ball_ball_us": us["full"] - us["no_ball_ball"], "ball_liner_us": us["full"] - us["no_liner"],
-                 "integration_and_rest_us": us["neither"], "kernels_us": us}
+            r = {"case": case.name, **time_terms(scenes, charge, device)}
             terms.append(r)
             log(f"  step {r['step_us']:.1f} us: ball-ball {r['ball_ball_us']:.1f}, ball-liner {r['ball_liner_us']:.1f}, "
-                f"integration + memory + host {r['integration_and_rest_us']:.1f} us (1 thread)")
+                f"integration + memory {r['integration_and_rest_us']:.1f} us; a list rebuild "
+                f"{r['neighbor_build_us']:.0f} us (1 thread, {r['pair_list']} list)")
     feats = []
     if features and (not groups or "features" in groups):
         base = None
