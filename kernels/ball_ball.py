@@ -144,12 +144,17 @@ def make_ball_ball(feat: Features):
     return ball_ball
 
 
-@functools.cache
 def make_pair_kernel(feat: Features):
-    """The pair pass of a half list (``Features.half_list``): each pair of ball i's row (j > i)
-    computed once, its force added to ball i and, reversed, to ball j, in ball i's part of the
-    PairSums.  It runs over ``order`` (the active balls, part 0 then part 1); the step kernel
-    then reads the sums."""
+    """The pair pass kernel of a half list (``make_pair_pass``)."""
+    return make_pair_pass(feat)[0]
+
+
+@functools.cache
+def make_pair_pass(feat: Features):
+    """(pairs kernel, pair_ball): the pair pass of a half list (``Features.half_list``): each
+    pair of ball i's row (j > i) computed once, its force added to ball i and, reversed, to
+    ball j, in ball i's part of the PairSums.  It runs over ``order`` (the active balls, part
+    0 then part 1); the step kernel then reads the sums."""
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
@@ -157,24 +162,23 @@ def make_pair_kernel(feat: Features):
     pair_law, ended_spring = make_pair_funcs(feat)
     ev_f = make_event_funcs()
 
-    @wp.kernel(module="unique")
-    def pairs(
-        offset: int,
-        order: wp.array(dtype=int),
+    @wp.func
+    def pair_ball(
+        i: int,
         flag_slot: int,
-        clock: wp.array(dtype=int),
+        step_index: int,
         model: T.Model,
         state_in: T.State,
         nlist: T.NeighborList,
         acc_out: T.Accumulators,
         sums: T.PairSums,
     ):
-        i = order[wp.tid() + offset]
+        """The pairs of ball i's row, each added to both balls."""
         part = model.pair_part[i]
         half = float_t(0.5)
         zero = float_t(0.0)
         dt = model.dt
-        t_now = wp.float64(dt) * wp.float64(clock[0])
+        t_now = wp.float64(dt) * wp.float64(step_index)
         w = model.ball_world[i]
         mat = model.material[w * 2 + PAIR_BALL_BALL]
         xi = state_in.x[i]
@@ -225,7 +229,21 @@ def make_pair_kernel(feat: Features):
         sums.torque[part, i] = sums.torque[part, i] + t_i
         sums.energy[part, i] = sums.energy[part, i] + e_i
 
-    return pairs
+    @wp.kernel(module="unique")
+    def pairs(
+        offset: int,
+        order: wp.array(dtype=int),
+        flag_slot: int,
+        clock: wp.array(dtype=int),
+        model: T.Model,
+        state_in: T.State,
+        nlist: T.NeighborList,
+        acc_out: T.Accumulators,
+        sums: T.PairSums,
+    ):
+        pair_ball(order[wp.tid() + offset], flag_slot, clock[0], model, state_in, nlist, acc_out, sums)
+
+    return pairs, pair_ball
 
 
 @functools.cache

@@ -23,6 +23,13 @@ from .types import make_types
 
 @functools.cache
 def make_step_kernel(feat: Features):
+    """The step kernel for the scene's features."""
+    return make_step_funcs(feat)[0]
+
+
+@functools.cache
+def make_step_funcs(feat: Features):
+    """(step kernel, step_ball): the kernel over a range of balls and the one-ball step it runs."""
     float_t = feat.float_t
     vec3 = feat.vec3
     integrate, predict = make_integrator(feat)
@@ -30,11 +37,11 @@ def make_step_kernel(feat: Features):
 
     T = make_types(feat)
 
-    @wp.kernel(module="unique")
-    def step(
-        offset: int,
+    @wp.func
+    def step_ball(
+        i: int,
         flag_slot: int,
-        clock: wp.array(dtype=int),
+        step_index: int,
         half_skin: float_t,
         model: T.Model,
         state_in: T.State,
@@ -44,8 +51,7 @@ def make_step_kernel(feat: Features):
         state_out: T.State,
         sums: T.PairSums,
     ):
-        i = wp.tid() + offset
-        step_index = clock[0]
+        """One step of ball i: its contacts, its integration, its accumulators and rebuild test."""
         dt = model.dt
         w = model.ball_world[i]
         xi = state_in.x[i]
@@ -104,7 +110,24 @@ def make_step_kernel(feat: Features):
         if wp.dot(moved, moved) > half_skin * half_skin:
             acc_out.move_flag[flag_slot] = 1
 
-    return step
+    @wp.kernel(module="unique")
+    def step(
+        offset: int,
+        flag_slot: int,
+        clock: wp.array(dtype=int),
+        half_skin: float_t,
+        model: T.Model,
+        state_in: T.State,
+        nlist: T.NeighborList,
+        walls: T.WallContacts,
+        acc_out: T.Accumulators,
+        state_out: T.State,
+        sums: T.PairSums,
+    ):
+        step_ball(wp.tid() + offset, flag_slot, clock[0], half_skin, model, state_in, nlist, walls, acc_out,
+                  state_out, sums)
+
+    return step, step_ball
 
 
 @wp.kernel(module="unique")

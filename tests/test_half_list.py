@@ -109,3 +109,22 @@ def test_pair_pass_writes_only_the_part_of_the_balls_it_runs():
         assert np.abs(f[part]).max() > 0 and not np.any(f[other])
         assert not np.any(sim.sums.torque.numpy()[other]) and not np.any(sim.sums.energy.numpy()[other])
         np.testing.assert_allclose(f[part].sum(axis=0), 0.0, atol=1e-9 * np.abs(f[part]).max())
+
+
+def test_two_threads_that_lose_each_other_raise_instead_of_hanging(monkeypatch):
+    """Two CPU threads meet inside one launch each (kernels/two_threads.py); when one never
+    comes (here: its launch is dropped), the other gives up after the spin limit and the
+    step raises, naming the cause."""
+    from warpmill.kernels import two_threads
+
+    monkeypatch.setattr(two_threads, "BARRIER_SPIN_LIMIT", 10_000_000)  # ~0.1 s instead of ~15 s
+    sim = Simulation(scene("3d"), threads=2)
+    sim.step(3)  # both threads: fine
+    assert sim.launch_counts["thread_step"] >= 6
+
+    def alone(fn0, fn1, kernel):
+        fn0()  # the second thread's launch is lost
+
+    monkeypatch.setattr(sim.split, "both", alone)
+    with pytest.raises(RuntimeError, match="lost each other"):
+        sim.step(1)

@@ -23,12 +23,14 @@ from warpmill.kernels.ball_ball import make_pair_kernel
 from warpmill.kernels.features import Features
 from warpmill.kernels.neighbors import make_neighbor_kernels
 from warpmill.kernels.step import make_step_kernel, tick
+from warpmill.kernels import two_threads
+from warpmill.kernels.two_threads import BARRIER_ERROR, make_thread_step_kernel
 from warpmill.kernels.types import make_types
 
 from . import state as st
 from .device import init_warp
 from .event_log import EventLog
-from .threads import Split
+from .threads import Split, first_call
 from .model import Model, build_model
 from .readout import ReadOut
 from .scene import Scene
@@ -189,6 +191,10 @@ class Simulation(ReadOut):
         self.k_grid_points, self.k_build_grid, self.k_build_brute = make_neighbor_kernels(self.features)
         self.k_step = make_step_kernel(self.features)
         self.k_pairs = make_pair_kernel(self.features) if (self.half_list and self.features.ball_ball) else None
+        self.k_thread = make_thread_step_kernel(self.features) if (self.k_pairs and self.threads == 2) else None
+        """Two CPU threads on a half list: one launch a step each, meeting inside it (two_threads.py)."""
+        self.barrier = wp.zeros(3, dtype=wp.int32, device="cpu")
+        self._barrier_np = self.barrier.numpy()
         self.ball_world_np = m.ball_world
         self.mass_world = np.bincount(m.ball_world, weights=m.mass, minlength=m.n_worlds)
         self._forget_launches()
@@ -328,6 +334,32 @@ class Simulation(ReadOut):
         """Recorded launches and graphs hold the arrays of their time: drop them after a change."""
         self._launches = {}
         self._graphs = {}
+        if hasattr(self, "_barrier_np"):
+            self._barrier_np[:] = 0  # no launch in flight: the two threads' counters start again
+
+    def _thread_launch(self, lst: int, me: int, meet: int = 1):
+        """Thread ``me``'s share of a half-list step (``kernels/two_threads.py``): its part of
+        the pairs, the barrier, its half of the balls."""
+        key = ("thread", id(self.state), lst, me, meet)
+        rec = self._launches.get(key)
+        if rec is None:
+            n, at = self.n_active, self.pair_at
+            half = n // 2
+            pairs = ((0, at), (at, n - at))[me] if meet else (0, 0)
+            balls = ((0, half), (half, n - half))[me] if meet else (0, 0)
+            rec = self._launches[key] = wp.launch(self.k_thread, dim=1, device=self.device, record_cmd=True, inputs=[
+                pairs[0], pairs[1], self.pair_order, balls[0], balls[1], me, meet,
+                wp.int64(two_threads.BARRIER_SPIN_LIMIT), self.barrier, self.clock,
+                self.float_t(self.trigger), self.dmodel, self.state, self.lists[lst], self.walls, self.acc,
+                self.state_next, self.sums])
+        rec.launch()
+        self.launch_counts["thread_step"] += 1
+
+    def _two_thread_step(self, lst: int):
+        first_call(self.k_thread, lambda: self._thread_launch(lst, 0, meet=0))
+        self.split.both(lambda: self._thread_launch(lst, 0), lambda: self._thread_launch(lst, 1), self.k_thread)
+        if self._barrier_np[BARRIER_ERROR]:
+            raise RuntimeError("the two CPU threads lost each other at the barrier of a step (one stopped)")
 
     def _recorded(self, name: str, kernel, inputs, key, off: int, cnt: int):
         """A recorded launch of ``kernel`` (recorded once per ``key``, replayed with the step
@@ -437,10 +469,14 @@ class Simulation(ReadOut):
                 lst = self.nlist
                 if cpu:
                     self._clock_np[0] = self.step_index
-                if self.k_pairs is not None:
-                    self.split.run(lambda off, cnt, slot: self._pair_launch(lst, off, cnt, slot), self.k_pairs,
-                                   at=self.pair_at)
-                self.split.run(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step, timed=True)
+                if self.k_thread is not None and 0 < self.pair_at < self.n_active and self.n_active >= 2:
+                    self._two_thread_step(lst)
+                else:
+                    if self.k_pairs is not None:
+                        self.split.run(lambda off, cnt, slot: self._pair_launch(lst, off, cnt, slot), self.k_pairs,
+                                       at=self.pair_at)
+                    self.split.run(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step,
+                                   timed=True)
                 if not cpu:
                     wp.launch(tick, dim=1, device=self.device, inputs=[self.clock])
                     self.launch_counts["tick"] += 1

@@ -21,6 +21,14 @@ process (SIGSEGV in the worker, seen on the slab step kernel).  The first call o
 kernel is therefore made from one thread, both halves in turn; later calls run in parallel."""
 
 
+def first_call(kernel, fn):
+    """Make the first call of ``kernel`` in this process, ``fn()``, from this thread alone (see
+    ``_CALLED_ONCE``); later calls do nothing here."""
+    if id(kernel) not in _CALLED_ONCE:
+        fn()
+        _CALLED_ONCE.add(id(kernel))
+
+
 class Split:
     """Runs fn(offset, count, slot) over balls 0 .. n-1 on one thread or two (slot: the
     thread's row of the flag and event buffers, 0 or 1)."""
@@ -61,6 +69,17 @@ class Split:
         else:
             fut = self._pool.submit(fn, half, n - half, 1)
             fn(0, half, 0)
+            fut.result()
+
+    def both(self, fn0, fn1, kernel):
+        """Run fn0() here and fn1() on the second thread at once (two parts that meet inside
+        ``kernel``); the first call of ``kernel`` in the process must have been made from one
+        thread (``first_call``)."""
+        assert self.threads == 2 and id(kernel) in _CALLED_ONCE
+        fut = self._pool.submit(fn1)
+        try:
+            fn0()
+        finally:
             fut.result()
 
     def balance(self):
