@@ -5,10 +5,7 @@
 #   bash benchmarks/gpu_carry.sh            # here: builds .gpu1/ (part 1) and .gpu2/ (part 2 + rest)
 #   device call 1 (carry .gpu1):  mkdir -p /tmp/keep && cp .gpu1/part-aa /tmp/keep/
 #   device call 2 (carry .gpu2, within the machine's warm window):
-#       source .gpu2/setup.sh >/dev/null 2>&1; set +e; R=$PWD; cd /tmp/site;
-#       python3 -m pytest -q -p no:cacheprovider $R/tests/test_cuda.py;
-#       python3 $R/benchmarks/bench_engine.py --device cuda:0 --big
-# (run from /tmp/site so the installed warpmill, with its kernels/viewer mapping, is imported)
+#       bash benchmarks/gpu_session.sh tests:240 study:560      (or bench:500, quickstudy:300)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 for d in .whl .gpu1 .gpu2; do grep -qx "/$d/" .git/info/exclude || echo "/$d/" >> .git/info/exclude; done
