@@ -339,25 +339,26 @@ class Simulation(ReadOut):
 
     def _thread_launch(self, lst: int, me: int, meet: int = 1):
         """Thread ``me``'s share of a half-list step (``kernels/two_threads.py``): its part of
-        the pairs, the barrier, its half of the balls."""
+        the pairs, the barrier, its range of the balls (split where the threads' times balance)."""
         key = ("thread", id(self.state), lst, me, meet)
+        half = self.split.at
         rec = self._launches.get(key)
-        if rec is None:
+        if rec is None or rec[1] != half:
             n, at = self.n_active, self.pair_at
-            half = n // 2
             pairs = ((0, at), (at, n - at))[me] if meet else (0, 0)
             balls = ((0, half), (half, n - half))[me] if meet else (0, 0)
-            rec = self._launches[key] = wp.launch(self.k_thread, dim=1, device=self.device, record_cmd=True, inputs=[
+            rec = self._launches[key] = (wp.launch(self.k_thread, dim=1, device=self.device, record_cmd=True, inputs=[
                 pairs[0], pairs[1], self.pair_order, balls[0], balls[1], me, meet,
                 wp.int64(two_threads.BARRIER_SPIN_LIMIT), self.barrier, self.clock,
                 self.float_t(self.trigger), self.dmodel, self.state, self.lists[lst], self.walls, self.acc,
-                self.state_next, self.sums])
-        rec.launch()
+                self.state_next, self.sums]), half)
+        rec[0].launch()
         self.launch_counts["thread_step"] += 1
 
     def _two_thread_step(self, lst: int):
         first_call(self.k_thread, lambda: self._thread_launch(lst, 0, meet=0))
-        self.split.both(lambda: self._thread_launch(lst, 0), lambda: self._thread_launch(lst, 1), self.k_thread)
+        self.split.both(lambda: self._thread_launch(lst, 0), lambda: self._thread_launch(lst, 1), self.k_thread,
+                        timed=True)
         if self._barrier_np[BARRIER_ERROR]:
             raise RuntimeError("the two CPU threads lost each other at the barrier of a step (one stopped)")
 

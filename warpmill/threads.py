@@ -71,16 +71,27 @@ class Split:
             fn(0, half, 0)
             fut.result()
 
-    def both(self, fn0, fn1, kernel):
+    def both(self, fn0, fn1, kernel, timed: bool = False):
         """Run fn0() here and fn1() on the second thread at once (two parts that meet inside
-        ``kernel``); the first call of ``kernel`` in the process must have been made from one
-        thread (``first_call``)."""
+        ``kernel``; the first call of ``kernel`` in the process must have been made from one
+        thread, ``first_call``); ``timed``: their times feed ``balance`` (two parts that meet
+        at a barrier differ by what they do after it)."""
         assert self.threads == 2 and id(kernel) in _CALLED_ONCE
-        fut = self._pool.submit(fn1)
+
+        def worker():
+            t = time.perf_counter()
+            fn1()
+            return time.perf_counter() - t
+
+        fut = self._pool.submit(worker)
+        t0 = time.perf_counter()
         try:
             fn0()
+            t_a = time.perf_counter() - t0
         finally:
-            fut.result()
+            t_b = fut.result()
+        if timed:
+            self._times += (t_a, t_b)
 
     def balance(self):
         """Move the split so that both threads take as long, from the halves' times since the
