@@ -122,7 +122,7 @@ def test_two_threads_that_lose_each_other_raise_instead_of_hanging(monkeypatch):
     sim.step(3)  # both threads: fine
     assert sim.launch_counts["thread_step"] >= 6
 
-    def alone(fn0, fn1, kernel):
+    def alone(fn0, fn1, kernel, timed=False):
         fn0()  # the second thread's launch is lost
 
     monkeypatch.setattr(sim.split, "both", alone)
