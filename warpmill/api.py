@@ -126,10 +126,7 @@ def run(scene, out=None, *, overwrite: bool = False, progress=False):
         >>> res.summary["n_balls"], res.summary["dimension"], res.summary["device"]
         (44, '2d', 'cpu')
     """
-    from .device import init_warp
-
-    init_warp()
-    from .engine import Simulation as _Sim
+    from .engine import Simulation as _Sim  # the engine starts Warp (quietly) itself
     from .run import SERIES
     from .run import run as _run
 
