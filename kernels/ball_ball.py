@@ -29,12 +29,12 @@ from .types import make_types
 
 @functools.cache
 def make_pair_funcs(feat: Features):
-    """(pair_law, ended_spring): the physics of one touching pair, shared by the gather of a
-    full list, the pair pass of a half list and the O(N^2) oracle."""
+    """(pair_law, ended_spring, separation): the physics of one pair, shared by the gather of
+    a full list and the pair pass of a half list."""
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    _Accum, _new_accum, _add, _min_image, contact_law = make_common(feat)
+    _Accum, _new_accum, _add, min_image, contact_law = make_common(feat)
 
     @wp.func
     def pair_law(
@@ -72,7 +72,14 @@ def make_pair_funcs(feat: Features):
         """Energy of a tangential spring whose contact ended [J] (lost)."""
         return float_t(0.5) * k_s * wp.dot(h, h)
 
-    return pair_law, ended_spring
+    @wp.func
+    def separation(xi: vec3, ri: float_t, j: int, period: float_t, model: T.Model, state_in: T.State):
+        """(d = x_i - x_j at the nearest periodic image, |d|^2, r_j, r_i + r_j): the pair's test."""
+        d = min_image(xi - state_in.x[j], period)
+        rj = model.radius[j]
+        return d, wp.dot(d, d), rj, ri + rj
+
+    return pair_law, ended_spring, separation
 
 
 @functools.cache
@@ -82,8 +89,8 @@ def make_ball_ball(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    Accum, _new_accum, add, min_image, _law = make_common(feat)
-    pair_law, ended_spring = make_pair_funcs(feat)
+    Accum, _new_accum, add, _min_image, _law = make_common(feat)
+    pair_law, ended_spring, separation = make_pair_funcs(feat)
     ev_f = make_event_funcs()
 
     @wp.func
@@ -113,10 +120,7 @@ def make_ball_ball(feat: Features):
         count = wp.min(nlist.count[i], nlist.nbr.shape[1])
         for k in range(count):
             j = nlist.nbr[i, k]
-            d = min_image(xi - state_in.x[j], period)
-            rj = model.radius[j]
-            rsum = ri + rj
-            dist2 = wp.dot(d, d)
+            d, dist2, rj, rsum = separation(xi, ri, j, period, model, state_in)
             if dist2 < rsum * rsum and dist2 > zero:
                 out, arm_i, _arm_j, vn, m_eff = pair_law(d, dist2, rsum, ri, rj, vi, wi, mi, state_in.vc[j],
                                                          state_in.wc[j], model.mass[j], nlist.hist[i, k], mat, dt)
@@ -158,8 +162,7 @@ def make_pair_pass(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    _Accum, _new_accum, _add, min_image, _law = make_common(feat)
-    pair_law, ended_spring = make_pair_funcs(feat)
+    pair_law, ended_spring, separation = make_pair_funcs(feat)
     ev_f = make_event_funcs()
 
     @wp.func
@@ -193,10 +196,7 @@ def make_pair_pass(feat: Features):
         count = wp.min(nlist.count[i], nlist.nbr.shape[1])
         for k in range(count):
             j = nlist.nbr[i, k]
-            d = min_image(xi - state_in.x[j], period)
-            rj = model.radius[j]
-            rsum = ri + rj
-            dist2 = wp.dot(d, d)
+            d, dist2, rj, rsum = separation(xi, ri, j, period, model, state_in)
             if dist2 < rsum * rsum and dist2 > zero:
                 out, arm_i, arm_j, vn, m_eff = pair_law(d, dist2, rsum, ri, rj, vi, wi, mi, state_in.vc[j],
                                                         state_in.wc[j], model.mass[j], nlist.hist[i, k], mat, dt)
