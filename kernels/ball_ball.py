@@ -29,12 +29,13 @@ from .types import make_types
 
 @functools.cache
 def make_pair_funcs(feat: Features):
-    """(pair_law, ended_spring, separation): the physics of one pair, shared by the gather of
-    a full list and the pair pass of a half list."""
+    """(pair_law, pair_touched, pair_apart, separation): the physics and bookkeeping of one
+    pair, shared by the gather of a full list and the pair pass of a half list."""
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
     _Accum, _new_accum, _add, min_image, contact_law = make_common(feat)
+    ev_f = make_event_funcs()
 
     @wp.func
     def pair_law(
@@ -73,13 +74,41 @@ def make_pair_funcs(feat: Features):
         return float_t(0.5) * k_s * wp.dot(h, h)
 
     @wp.func
+    def pair_touched(i: int, j: int, k: int, nlist: T.NeighborList, hist: vec3, diss_n: float_t, diss_t: float_t,
+                     e_imp: float_t, t_now: wp.float64):
+        """A touching pair at column k of ball i's row: keep its spring; its event (the i < j side)."""
+        if wp.static(feat.friction):
+            nlist.hist[i, k] = hist
+        if wp.static(feat.events):
+            if i < j:
+                nlist.events[i, k] = ev_f.touch(nlist.events[i, k], False, t_now, wp.float64(e_imp),
+                                                wp.float64(diss_n), wp.float64(diss_t))
+
+    @wp.func
+    def pair_apart(i: int, j: int, k: int, w: int, nlist: T.NeighborList, k_s: float_t, acc_out: T.Accumulators,
+                   flag_slot: int, t_now: wp.float64) -> float_t:
+        """A listed pair not touching: its spring's energy, lost [J] (the spring cleared), and
+        its event ended (the i < j side)."""
+        zero = float_t(0.0)
+        leftover = zero
+        if wp.static(feat.friction):
+            leftover = ended_spring(nlist.hist[i, k], k_s)
+            if leftover > zero:
+                nlist.hist[i, k] = vec3(zero, zero, zero)
+        if wp.static(feat.events):
+            if i < j:
+                nlist.events[i, k] = ev_f.close(nlist.events[i, k], wp.float64(leftover), acc_out.ev_buf,
+                                                acc_out.ev_count, flag_slot, KIND_BALL_BALL, w, i, j, t_now)
+        return leftover
+
+    @wp.func
     def separation(xi: vec3, ri: float_t, j: int, period: float_t, model: T.Model, state_in: T.State):
         """(d = x_i - x_j at the nearest periodic image, |d|^2, r_j, r_i + r_j): the pair's test."""
         d = min_image(xi - state_in.x[j], period)
         rj = model.radius[j]
         return d, wp.dot(d, d), rj, ri + rj
 
-    return pair_law, ended_spring, separation
+    return pair_law, pair_touched, pair_apart, separation
 
 
 @functools.cache
@@ -90,8 +119,7 @@ def make_ball_ball(feat: Features):
     vec3 = feat.vec3
     T = make_types(feat)
     Accum, _new_accum, add, _min_image, _law = make_common(feat)
-    pair_law, ended_spring, separation = make_pair_funcs(feat)
-    ev_f = make_event_funcs()
+    pair_law, pair_touched, pair_apart, separation = make_pair_funcs(feat)
 
     @wp.func
     def ball_ball(
@@ -125,24 +153,11 @@ def make_ball_ball(feat: Features):
                 out, arm_i, _arm_j, vn, m_eff = pair_law(d, dist2, rsum, ri, rj, vi, wi, mi, state_in.vc[j],
                                                          state_in.wc[j], model.mass[j], nlist.hist[i, k], mat, dt)
                 acc = add(acc, out, arm_i, half)
-                if wp.static(feat.friction):
-                    nlist.hist[i, k] = out.hist
-                if wp.static(feat.events):
-                    if i < j:
-                        nlist.events[i, k] = ev_f.touch(nlist.events[i, k], False, t_now,
-                                                        wp.float64(half * m_eff * vn * vn),
-                                                        wp.float64(out.diss_n), wp.float64(out.diss_t))
+                pair_touched(i, j, k, nlist, out.hist, out.diss_n, out.diss_t, half * m_eff * vn * vn, t_now)
             else:
-                leftover = zero
-                if wp.static(feat.friction):
-                    leftover = ended_spring(nlist.hist[i, k], mat.k_s)
-                    if leftover > zero:
-                        acc.diss_t = acc.diss_t + half * leftover
-                        nlist.hist[i, k] = vec3(zero, zero, zero)
-                if wp.static(feat.events):
-                    if i < j:
-                        nlist.events[i, k] = ev_f.close(nlist.events[i, k], wp.float64(leftover), acc_out.ev_buf,
-                                                        acc_out.ev_count, flag_slot, KIND_BALL_BALL, w, i, j, t_now)
+                leftover = pair_apart(i, j, k, w, nlist, mat.k_s, acc_out, flag_slot, t_now)
+                if leftover > zero:
+                    acc.diss_t = acc.diss_t + half * leftover
         return acc
 
     return ball_ball
@@ -162,8 +177,7 @@ def make_pair_pass(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    pair_law, ended_spring, separation = make_pair_funcs(feat)
-    ev_f = make_event_funcs()
+    pair_law, pair_touched, pair_apart, separation = make_pair_funcs(feat)
 
     @wp.func
     def pair_ball(
@@ -207,24 +221,13 @@ def make_pair_pass(feat: Features):
                 sums.force[part, j] = sums.force[part, j] - out.force
                 sums.torque[part, j] = sums.torque[part, j] + wp.cross(arm_j, -out.force)
                 sums.energy[part, j] = sums.energy[part, j] + e
-                if wp.static(feat.friction):
-                    nlist.hist[i, k] = out.hist
-                if wp.static(feat.events):
-                    nlist.events[i, k] = ev_f.touch(nlist.events[i, k], False, t_now,
-                                                    wp.float64(half * m_eff * vn * vn),
-                                                    wp.float64(out.diss_n), wp.float64(out.diss_t))
+                pair_touched(i, j, k, nlist, out.hist, out.diss_n, out.diss_t, half * m_eff * vn * vn, t_now)
             else:
-                leftover = zero
-                if wp.static(feat.friction):
-                    leftover = ended_spring(nlist.hist[i, k], mat.k_s)
-                    if leftover > zero:
-                        e = vec3(zero, half * leftover, zero)
-                        e_i = e_i + e
-                        sums.energy[part, j] = sums.energy[part, j] + e
-                        nlist.hist[i, k] = vec3(zero, zero, zero)
-                if wp.static(feat.events):
-                    nlist.events[i, k] = ev_f.close(nlist.events[i, k], wp.float64(leftover), acc_out.ev_buf,
-                                                    acc_out.ev_count, flag_slot, KIND_BALL_BALL, w, i, j, t_now)
+                leftover = pair_apart(i, j, k, w, nlist, mat.k_s, acc_out, flag_slot, t_now)
+                if leftover > zero:
+                    e = vec3(zero, half * leftover, zero)
+                    e_i = e_i + e
+                    sums.energy[part, j] = sums.energy[part, j] + e
         sums.force[part, i] = sums.force[part, i] + f_i
         sums.torque[part, i] = sums.torque[part, i] + t_i
         sums.energy[part, i] = sums.energy[part, i] + e_i
