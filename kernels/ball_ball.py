@@ -237,14 +237,13 @@ def make_pair_pass(feat: Features):
         offset: int,
         order: wp.array(dtype=int),
         flag_slot: int,
-        clock: wp.array(dtype=int),
         model: T.Model,
         state_in: T.State,
         nlist: T.NeighborList,
         acc_out: T.Accumulators,
         sums: T.PairSums,
     ):
-        pair_ball(order[wp.tid() + offset], flag_slot, clock[0], model, state_in, nlist, acc_out, sums)
+        pair_ball(order[wp.tid() + offset], flag_slot, state_in.clock[0], model, state_in, nlist, acc_out, sums)
 
     return pairs, pair_ball
 

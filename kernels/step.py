@@ -1,6 +1,6 @@
 """The fused time step: contacts of one ball, then its integration.
 
-One launch per step, ``step(clock, model, state_in, nlist, walls, acc, state_out, sums)``
+One launch per step, ``step(model, state_in, nlist, walls, acc, state_out, sums)``
 (the structs of ``types.py``), advances a range of balls ``[offset, offset + dim)`` of all
 worlds: ball-ball contacts through the Verlet list (a full list's row gathered here;
 a half list's pairs added up by the pair pass before, ``ball_ball.py``, read here from
@@ -102,6 +102,8 @@ def make_step_funcs(feat: Features):
         state_out.vc[i] = predict(v_new, acc.force, model.inv_mass[i], dt)
         state_out.wc[i] = predict(w_new, acc.torque, model.inv_inertia[i], dt)
         acc_out.elastic[i] = acc.energy
+        if i == 0:  # the step clock (ball 0 is always stepped)
+            state_out.clock[0] = step_index + 1
         acc_out.torque[i] = acc_out.torque[i] + wp.float64(acc.liner_torque) * wp.float64(dt)
         acc_out.diss_n[i] = acc_out.diss_n[i] + wp.float64(acc.diss_n)
         acc_out.diss_t[i] = acc_out.diss_t[i] + wp.float64(acc.diss_t)
@@ -114,7 +116,6 @@ def make_step_funcs(feat: Features):
     def step(
         offset: int,
         flag_slot: int,
-        clock: wp.array(dtype=int),
         half_skin: float_t,
         model: T.Model,
         state_in: T.State,
@@ -124,13 +125,8 @@ def make_step_funcs(feat: Features):
         state_out: T.State,
         sums: T.PairSums,
     ):
-        step_ball(wp.tid() + offset, flag_slot, clock[0], half_skin, model, state_in, nlist, walls, acc_out,
+        step_ball(wp.tid() + offset, flag_slot, state_in.clock[0], half_skin, model, state_in, nlist, walls, acc_out,
                   state_out, sums)
 
     return step, step_ball
 
-
-@wp.kernel(module="unique")
-def tick(clock: wp.array(dtype=int)):
-    """Advance the step clock by one (after each step, on the device or in a graph)."""
-    clock[0] = clock[0] + 1

@@ -69,7 +69,6 @@ def make_thread_step_kernel(feat: Features):
         meet: int,
         spin_limit: wp.int64,
         flags: wp.array(dtype=wp.int32),
-        clock: wp.array(dtype=int),
         half_skin: float_t,
         model: T.Model,
         state_in: T.State,
@@ -83,7 +82,7 @@ def make_thread_step_kernel(feat: Features):
         order[pair_offset : pair_offset + pair_count], the barrier (``meet`` = 0 skips it:
         the warm-up call; ``spin_limit``: BARRIER_SPIN_LIMIT), then the step of balls
         step_offset .. + step_count."""
-        step_index = clock[0]
+        step_index = state_in.clock[0]
         for q in range(pair_count):
             pair_ball(order[pair_offset + q], me, step_index, model, state_in, nlist, acc_out, sums)
         if meet != 0:

@@ -121,6 +121,10 @@ def make_types(feat: Features) -> Types:
         step that made this state, so a partner's is read, not recomputed, per pair."""
         wc: wp.array(dtype=vec3)
         """Spin at which the next step evaluates the contact law [rad/s], (n,)."""
+        clock: wp.array(dtype=int)
+        """The step index of this state, (1,): a step reads it from its state_in and writes
+        it + 1 into its state_out (ball 0 does), so a recorded graph of steps needs no
+        launch to advance it."""
 
     @wp.struct
     class NeighborList:

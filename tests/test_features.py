@@ -25,9 +25,8 @@ def test_plain_frictionless_drum_builds_and_launches_only_what_it_uses(pair_list
     sim.set_omega(s.omega())
     sim.step(300)
     kernels = sim.kernel_report()["kernels"]
-    clock = {"tick"} if sim.graphs else set()  # a graph advances the step clock on the device
     pairs = {"pairs"} if pair_list == "half" else set()  # a half list's pair pass before each step
-    assert set(kernels) == {"grid_points", "hash_grid_build", "build_list_grid", "step"} | clock | pairs
+    assert set(kernels) == {"grid_points", "hash_grid_build", "build_list_grid", "step"} | pairs
     assert kernels["step"]["launches"] == 300
     if pairs:
         assert kernels["pairs"]["launches"] == 300

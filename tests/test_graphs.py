@@ -39,6 +39,24 @@ def test_graph_replay_equals_step_by_step(dim):
     assert_same_run(a, b)
 
 
+def test_graphs_cover_chunks_that_do_not_fit_the_check_interval():
+    """A run steps in chunks to its next sample or frame, which rarely divide the flag-check
+    interval K: each chunk still runs as graphs (of the steps to the next check, any length;
+    odd ones end on the other State), bit-identical to step-by-step, with the step clock
+    the kernels read (kept in the State) equal to the host's step count."""
+    s, a, b = _pair("2d")
+    k = a.check_every
+    assert k >= 3
+    for sim in (a, b):
+        sim.set_omega(s.omega())
+        sim.step(1)
+        for n in (k + 1, 2 * k - 1, 7, 1, k, 3 * k + 2) * 8:
+            sim.step(n)
+        assert int(sim.state.clock.numpy()[0]) == sim.step_index
+    assert a.step_index - a.graph_steps == 1  # only the first step (it loads the kernels)
+    assert_same_run(a, b)
+
+
 def test_graph_survives_slot_growth():
     s = scene("2d")
     a = Simulation(s, threads=1, graphs=True, liner_slots=1)

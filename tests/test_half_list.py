@@ -103,7 +103,7 @@ def test_pair_pass_writes_only_the_part_of_the_balls_it_runs():
         for arr in (sim.sums.force, sim.sums.torque, sim.sums.energy):
             arr.zero_()
         wp.launch(sim.k_pairs, dim=cnt, device=sim.device,
-                  inputs=[off, sim.pair_order, 0, sim.clock, sim.dmodel, sim.state, sim.lists[sim.nlist], sim.acc,
+                  inputs=[off, sim.pair_order, 0, sim.dmodel, sim.state, sim.lists[sim.nlist], sim.acc,
                           sim.sums])
         f, other = sim.sums.force.numpy(), 1 - part
         assert np.abs(f[part]).max() > 0 and not np.any(f[other])

@@ -22,7 +22,7 @@ import warp as wp
 from warpmill.kernels.ball_ball import make_pair_kernel
 from warpmill.kernels.features import Features
 from warpmill.kernels.neighbors import make_neighbor_kernels
-from warpmill.kernels.step import make_step_kernel, tick
+from warpmill.kernels.step import make_step_kernel
 from warpmill.kernels import two_threads
 from warpmill.kernels.two_threads import BARRIER_ERROR, make_thread_step_kernel
 from warpmill.kernels.types import make_types
@@ -70,7 +70,7 @@ class Simulation(ReadOut):
     touches more than the shell, a lifter face and its corner at once, so 4 is seldom
     exceeded, and a full row grows x2 after the step that overflowed it), ``graphs``
     (replay the K steps between two flag checks as one recorded graph — a CUDA graph
-    on a GPU, Warp's CPU graph on the CPU — instead of 2 K launches from Python;
+    on a GPU, Warp's CPU graph on the CPU — instead of K launches from Python;
     needs lazy flags and one thread; default: on for GPUs and for one-thread CPU runs
     below ``GRAPH_MAX_BALLS`` balls, where the launch overhead is the cost).
 
@@ -215,9 +215,12 @@ class Simulation(ReadOut):
         """Steps between flag checks run as one recorded graph (one thread only)."""
         self._graphs = {}
         self.graph_replays = 0
-        self.clock = wp.zeros(1, dtype=wp.int32, device=dev)
-        """Step index on the device: the step kernel reads it, ``tick`` advances it."""
-        self._clock_np = self.clock.numpy() if cpu else None
+        self.graph_steps = 0
+        """Steps run inside replayed graphs (the rest were launched one by one)."""
+        if not cpu:  # the flags come back in one copy to pinned host memory (``_check_flags``)
+            n_move, n_over = len(self.acc.move_flag), len(self.acc.overflow)
+            self._flags_host = wp.zeros(n_move + n_over, dtype=wp.int32, device="cpu", pinned=True)
+            self._flags_np = self._flags_host.numpy()
         self._set_check_interval()
         self.build_neighbors()
         if positions is not None and overlaps != "allow":
@@ -247,7 +250,7 @@ class Simulation(ReadOut):
             self.take_events()
         self.set_omega(omega)
         self.step_index = 0
-        self.clock.zero_()
+        self.state.clock.zero_()  # the step index lives in the State (kernels/types.py)
         self.theta0_np = theta0
         self.dmodel.world_theta0.assign(theta0)
         return steps
@@ -349,7 +352,7 @@ class Simulation(ReadOut):
             balls = ((0, half), (half, n - half))[me] if meet else (0, 0)
             rec = self._launches[key] = (wp.launch(self.k_thread, dim=1, device=self.device, record_cmd=True, inputs=[
                 pairs[0], pairs[1], self.pair_order, balls[0], balls[1], me, meet,
-                wp.int64(two_threads.BARRIER_SPIN_LIMIT), self.barrier, self.clock,
+                wp.int64(two_threads.BARRIER_SPIN_LIMIT), self.barrier,
                 self.float_t(self.trigger), self.dmodel, self.state, self.lists[lst], self.walls, self.acc,
                 self.state_next, self.sums]), half)
         rec[0].launch()
@@ -364,7 +367,7 @@ class Simulation(ReadOut):
 
     def _recorded(self, name: str, kernel, inputs, key, off: int, cnt: int):
         """A recorded launch of ``kernel`` (recorded once per ``key``, replayed with the step
-        index the clock holds: cheap on the CPU)."""
+        index its State holds: cheap on the CPU)."""
         rec = self._launches.get(key)
         if rec is None:
             cmd = wp.launch(kernel, dim=cnt, device=self.device, record_cmd=True, inputs=inputs)
@@ -387,29 +390,29 @@ class Simulation(ReadOut):
                        ("pairs", id(self.state), lst, slot), off, cnt)
 
     def _step_inputs(self, lst, off, slot, s_in, s_out):
-        return [off, slot, self.clock, self.float_t(self.trigger), self.dmodel, s_in, self.lists[lst], self.walls,
+        return [off, slot, self.float_t(self.trigger), self.dmodel, s_in, self.lists[lst], self.walls,
                 self.acc, s_out, self.sums]
 
     def _pair_inputs(self, lst, off, slot, s_in):
-        return [off, self.pair_order, slot, self.clock, self.dmodel, s_in, self.lists[lst], self.acc, self.sums]
+        return [off, self.pair_order, slot, self.dmodel, s_in, self.lists[lst], self.acc, self.sums]
 
-    def _graph(self):
-        """The graph of ``check_every`` steps from the current State with the current list
-        (captured once; ``check_every`` is even, so it ends on the State it started from)."""
-        key = (id(self.state), self.nlist)
+    def _graph(self, n_steps: int):
+        """The graph of ``n_steps`` steps from the current State with the current list,
+        captured once per (State, list, length): the chunks between samples and flag checks
+        repeat a few lengths, so almost every step runs in a graph."""
+        key = (id(self.state), self.nlist, n_steps)
         g = self._graphs.get(key)
         if g is None:
             n = self.n_active
             a, b = self.state, self.state_next
             try:
                 with wp.ScopedCapture(device=self.device) as cap:
-                    for _ in range(self.check_every):
+                    for _ in range(n_steps):
                         if self.k_pairs is not None:
                             wp.launch(self.k_pairs, dim=n, device=self.device,
                                       inputs=self._pair_inputs(self.nlist, 0, 0, a))
                         wp.launch(self.k_step, dim=n, device=self.device,
                                   inputs=self._step_inputs(self.nlist, 0, 0, a, b))
-                        wp.launch(tick, dim=1, device=self.device, inputs=[self.clock])
                         a, b = b, a
             except Exception as e:  # noqa: BLE001  (a device or driver without graph capture)
                 warnings.warn(f"graph capture failed on {self.device} ({type(e).__name__}: {e}); stepping launch by "
@@ -435,8 +438,6 @@ class Simulation(ReadOut):
             w_max = max(float(np.max(np.abs(self.omega_np))), max(abs(s.omega()) for s in self.scenes))
             v_b = 1.5 * (w_max * r_out + math.sqrt(4 * g * r_out) + 1e-3)
             k = int(max(1, min(64, 0.25 * m.skin / (v_b * self.dt))))
-            if self.graphs:
-                k = max(2, k - k % 2)  # a graph of an even number of steps ends on its first State
             self.trigger = 0.5 * m.skin - k * v_b * self.dt
         else:
             self.trigger = 0.5 * m.skin
@@ -451,25 +452,21 @@ class Simulation(ReadOut):
         cpu = self.device.is_cpu
         done = 0
         while done < n_steps:
-            # a graph only after one plain step: every kernel is loaded before a capture
-            graph = None
-            if self.graphs and self.launch_counts["step"] and self._since_check == 0 \
-                    and n_steps - done >= self.check_every:
-                graph = self._graph()
+            # a graph of the steps to the next flag check (or the end of this call); only
+            # after one plain step: every kernel is loaded before a capture
+            k = min(self.check_every - self._since_check, n_steps - done)
+            graph = self._graph(k) if self.graphs and self.launch_counts["step"] else None
             if graph is not None:
-                if cpu:
-                    self._clock_np[0] = self.step_index
                 wp.capture_launch(graph)
-                self.launch_counts["step"] += self.check_every
-                self.launch_counts["tick"] += self.check_every
+                self.launch_counts["step"] += k
                 if self.k_pairs is not None:
-                    self.launch_counts["pairs"] += self.check_every
+                    self.launch_counts["pairs"] += k
                 self.graph_replays += 1
-                k = self.check_every
+                self.graph_steps += k
+                if k % 2:
+                    self.state, self.state_next = self.state_next, self.state
             else:
                 lst = self.nlist
-                if cpu:
-                    self._clock_np[0] = self.step_index
                 if self.k_thread is not None and 0 < self.pair_at < self.n_active and self.n_active >= 2:
                     self._two_thread_step(lst)
                 else:
@@ -478,9 +475,6 @@ class Simulation(ReadOut):
                                        at=self.pair_at)
                     self.split.run(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step,
                                    timed=True)
-                if not cpu:
-                    wp.launch(tick, dim=1, device=self.device, inputs=[self.clock])
-                    self.launch_counts["tick"] += 1
                 self.state, self.state_next = self.state_next, self.state
                 k = 1
             done += k
@@ -494,14 +488,21 @@ class Simulation(ReadOut):
         """Rebuild the list when a ball moved past the trigger, grow full liner slots,
         drain the events: at the end of every ``check_every`` steps."""
         cpu = self.device.is_cpu
-        flags = self._move_np if cpu else self.acc.move_flag.numpy()
-        if flags.any():
+        if cpu:
+            move, over = self._move_np, self._overflow_np
+        else:  # both flags in one wait
+            nm = len(self.acc.move_flag)
+            wp.copy(self._flags_host, self.acc.move_flag, 0, 0, nm)
+            wp.copy(self._flags_host, self.acc.overflow, nm, 0, len(self.acc.overflow))
+            wp.synchronize_stream(self.device.stream)
+            move, over = self._flags_np[:nm], self._flags_np[nm:]
+        if move.any():
             if cpu:
                 self._move_np[:] = 0
             else:
                 self.acc.move_flag.zero_()
             self.build_neighbors()
-        if self.features.liner_slots and (self._overflow_np if cpu else self.acc.overflow.numpy()).any():
+        if self.features.liner_slots and over.any():
             self.acc.overflow.zero_()
             self.n_slot_overflows += 1
             self._grow_slots()

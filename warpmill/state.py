@@ -51,6 +51,7 @@ def new_state(T: Types, vec3, x, v, w, device):
     s.t = wp.zeros(n, dtype=vec3, device=device)
     s.vc = wp.clone(s.v)  # no force yet: the contact velocity is the velocity
     s.wc = wp.clone(s.w)
+    s.clock = wp.zeros(1, dtype=wp.int32, device=device)
     return s
 
 
