@@ -31,6 +31,28 @@ def test_event_dissipation_equals_contact_dissipation(dim):
     assert np.all(bb["i"] < bb["j"])  # each pair event once
 
 
+def test_event_buffer_drained_when_it_could_fill(monkeypatch):
+    """The ended-event buffer is looked at every flag check and drained only when the next
+    interval could overflow it (EventLog.drain_if_full), not every few steps: with the
+    sizing's worst case cut down (so that it fills in a few hundred steps), the buffer is
+    drained many times between two takes, and every event arrives, as with the true sizing."""
+    from warpmill.event_log import EventLog
+
+    s = scene("2d", **{"run.events": True})
+    ref = Simulation(s, threads=1)
+    real = EventLog._most
+    monkeypatch.setattr(EventLog, "_most", lambda self, steps: 3 * (steps + 1))
+    small = Simulation(s, threads=1)
+    assert small.acc.ev_buf.shape[1] < real(small.event_log, small.check_every) / 10
+    for sim in (ref, small):
+        sim.set_omega(s.omega())
+        sim.step(3000)
+    assert small.event_log.n_drains >= 5 and ref.event_log.n_drains == 0
+    from helpers import assert_same_run
+
+    assert_same_run(ref, small)
+
+
 def test_head_on_event_energy():
     """One head-on impact: one event, impact energy 1/2 m* v^2, dissipation (1 - e^2) of it."""
     e = 0.4

@@ -37,8 +37,9 @@ from .scene import Scene
 
 
 DRAIN_EVERY = 8
-"""Steps between two drains of the ended-event buffer (at least the flag-check interval):
-the buffer is sized for what the slots can end in that many steps."""
+"""The ended-event buffer holds what the slots can end in this many steps at least (and in
+one more flag-check interval); it is drained when it could fill before the next check
+(``EventLog.drain_if_full``), and at every sample."""
 
 GRAPH_MAX_BALLS = 1000
 """CPU runs of fewer balls look at the flags every K steps (lazy flags) and, on one thread,
@@ -200,6 +201,7 @@ class Simulation(ReadOut):
         self._forget_launches()
         self._move_np = self.acc.move_flag.numpy() if self.device.is_cpu else None
         self._overflow_np = self.acc.overflow.numpy() if self.device.is_cpu else None
+        self._ev_count_np = self.acc.ev_count.numpy() if self.device.is_cpu else None
         self._since_check = 0
         cpu = self.device.is_cpu
         if lazy_flags is None:
@@ -217,9 +219,9 @@ class Simulation(ReadOut):
         self.graph_replays = 0
         self.graph_steps = 0
         """Steps run inside replayed graphs (the rest were launched one by one)."""
-        if not cpu:  # the flags come back in one copy to pinned host memory (``_check_flags``)
-            n_move, n_over = len(self.acc.move_flag), len(self.acc.overflow)
-            self._flags_host = wp.zeros(n_move + n_over, dtype=wp.int32, device="cpu", pinned=True)
+        if not cpu:  # the flags and event counts come back in one wait to pinned host memory
+            self._flags_host = wp.zeros(sum(len(a) for a in self._flag_arrays()), dtype=wp.int32, device="cpu",
+                                        pinned=True)
             self._flags_np = self._flags_host.numpy()
         self._set_check_interval()
         self.build_neighbors()
@@ -484,18 +486,28 @@ class Simulation(ReadOut):
                 self._since_check = 0
                 self._check_flags()
 
+    def _flag_arrays(self):
+        """What the host looks at every K steps: the rebuild flags, the slot-overflow flags, the
+        event buffer's fill."""
+        return self.acc.move_flag, self.acc.overflow, self.acc.ev_count
+
     def _check_flags(self):
         """Rebuild the list when a ball moved past the trigger, grow full liner slots,
-        drain the events: at the end of every ``check_every`` steps."""
+        drain the event buffer when it could fill: at the end of every ``check_every`` steps."""
         cpu = self.device.is_cpu
+        arrays = self._flag_arrays()
         if cpu:
-            move, over = self._move_np, self._overflow_np
-        else:  # both flags in one wait
-            nm = len(self.acc.move_flag)
-            wp.copy(self._flags_host, self.acc.move_flag, 0, 0, nm)
-            wp.copy(self._flags_host, self.acc.overflow, nm, 0, len(self.acc.overflow))
+            move, over, counts = self._move_np, self._overflow_np, self._ev_count_np
+        else:  # all in one wait
+            at = 0
+            for a in arrays:
+                wp.copy(self._flags_host, a, at, 0, len(a))
+                at += len(a)
             wp.synchronize_stream(self.device.stream)
-            move, over = self._flags_np[:nm], self._flags_np[nm:]
+            cuts = np.cumsum([len(a) for a in arrays])
+            move, over, counts = np.split(self._flags_np, cuts[:-1])
+        if self.features.events:  # first: a rebuild or a slot growth may drain it and re-make it
+            self.event_log.drain_if_full(counts)
         if move.any():
             if cpu:
                 self._move_np[:] = 0
@@ -506,8 +518,6 @@ class Simulation(ReadOut):
             self.acc.overflow.zero_()
             self.n_slot_overflows += 1
             self._grow_slots()
-        if self.features.events and self.step_index % self.drain_every < self.check_every:
-            self.drain_events()
 
     # ------------------------------------------------------------------ control
     def set_active_worlds(self, k: int):

@@ -19,29 +19,49 @@ class EventLog:
         self.sim = sim
         self.ended: list[np.ndarray] = []
         """Events drained from the device, not taken yet."""
+        self.n_drains = 0
+        """Drains that found events (at samples, or when the buffer could fill)."""
+
+    def _most(self, steps: int) -> int:
+        """The most events the slots of all balls can end in ``steps`` steps (a slot ends at
+        most one event per two steps)."""
+        sim = self.sim
+        return sim.model.n_balls * (sim.nbr_cap + sim.n_slots) * ((steps + 1) // 2 + 1)
 
     def size_buffer(self):
-        """Room for every event the slots can end between two drains: a slot ends at most one
-        event per two steps, so the buffer cannot overflow.  Returns whether it was re-made."""
+        """Room (per CPU thread) for what the slots can end in ``DRAIN_EVERY`` steps (at least
+        one flag-check interval K) plus one more interval: the flags are looked at every K
+        steps, and ``drain_if_full`` drains once less than K steps' worth is left, so the
+        buffer cannot overflow however rarely it is drained.  Returns whether it was re-made."""
         sim = self.sim
-        per_thread = sim.model.n_balls * (sim.nbr_cap + sim.n_slots) * ((sim.drain_every + 1) // 2 + 1)
-        if sim.acc.ev_buf.shape[1] >= per_thread:
+        k = getattr(sim, "check_every", 1)  # (1 while the engine is being made)
+        self.margin = self._most(k)
+        need = self._most(max(k, sim.drain_every)) + self.margin
+        if sim.acc.ev_buf.shape[1] >= need:
             return False
         self.drain()
-        sim.acc.ev_buf = wp.zeros((2, per_thread), dtype=Event, device=sim.device)
+        sim.acc.ev_buf = wp.zeros((2, need), dtype=Event, device=sim.device)
         return True
 
-    def drain(self):
-        """Move the events ended since the last drain to the host."""
+    def drain_if_full(self, counts: np.ndarray):
+        """At a flag check, with ``counts`` the buffer's fill now: drain it when the next K
+        steps could overflow it."""
+        if counts.max() > self.sim.acc.ev_buf.shape[1] - self.margin:
+            self.drain(counts)
+
+    def drain(self, counts: np.ndarray | None = None):
+        """Move the events ended since the last drain to the host (``counts``: the buffer's
+        fill, if already read); only the filled part of the buffer is copied."""
         acc = self.sim.acc
-        counts = acc.ev_count.numpy()
+        if counts is None:
+            counts = acc.ev_count.numpy()
         if counts.any():
             cap = acc.ev_buf.shape[1]
             if counts.max() > cap:  # cannot happen by the sizing above; never drop silently
                 raise RuntimeError(f"collision event buffer overflow ({counts.max()} > {cap})")
-            buf = acc.ev_buf.numpy()
-            self.ended.extend(buf[s, : counts[s]].copy() for s in range(2) if counts[s])
+            self.ended.extend(acc.ev_buf[s][: int(counts[s])].numpy().copy() for s in range(2) if counts[s])
             acc.ev_count.zero_()
+            self.n_drains += 1
 
     def take(self, close_open: bool = False) -> np.ndarray:
         """Events recorded so far, then cleared; ``close_open``: also those still open, closed now."""
