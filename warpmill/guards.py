@@ -41,19 +41,34 @@ def _advice(sim) -> str:
             f"use time.dt <= t_c/10 = {tc / 10:.3g} s, or leave time.dt unset for t_c/{s.time.steps_per_contact:g}")
 
 
-def check(sim, state=None) -> None:
+def _limits(sim):
+    """Per ball: the radius it must stay within, and the speed limit (cached on the sim:
+    the mills and their drives do not change)."""
+    cached = getattr(sim, "_guard_limits", None)
+    if cached is None:
+        m = sim.model
+        outer = np.array([g.outer_radius for g in m.liners])[m.ball_world]
+        g = -m.gravity[1]
+        omega = np.abs(np.array([s.omega() for s in m.scenes]))
+        v_max = omega * outer.max() + math.sqrt(2 * g * 2 * outer.max()) + SPEED_FLOOR
+        cached = sim._guard_limits = (outer, outer + 2 * m.radius, v_max, SPEED_FACTOR * v_max[m.ball_world],
+                                      ENERGY_FACTOR * 0.5 * sim.mass_world * v_max**2)
+    return cached
+
+
+def check(sim, state=None, t=None) -> None:
     """Raise InstabilityError when the state of ``sim`` is unphysical (``state``: a
-    ``sim.state_numpy()`` already read)."""
+    ``sim.state_numpy()`` already read; ``t``: the time it was read at, default now)."""
     m = sim.model
     x, v, _ = state if state is not None else sim.state_numpy()
-    t = sim.time
+    t = sim.time if t is None else t
     bad = ~(np.isfinite(x).all(1) & np.isfinite(v).all(1))
     if bad.any():
         i = int(np.nonzero(bad)[0][0])
         raise InstabilityError(f"t = {t:.4g} s: ball {i} has a non-finite position or velocity; " + _advice(sim))
     rho = np.hypot(x[:, 0], x[:, 1])
-    outer = np.array([g.outer_radius for g in m.liners])[m.ball_world]
-    out = rho > outer + 2 * m.radius
+    outer, bound, v_max, lim, ke_max = _limits(sim)
+    out = rho > bound
     if m.features.endwalls:
         length = m.world_length[m.ball_world]
         out |= (x[:, 2] < -m.radius) | (x[:, 2] > length + m.radius)
@@ -61,11 +76,7 @@ def check(sim, state=None) -> None:
         i = int(np.nonzero(out)[0][0])
         raise InstabilityError(f"t = {t:.4g} s: ball {i} left the mill (at radius {rho[i]:.4g} m, liner radius "
                                f"{outer[i]:.4g} m); " + _advice(sim))
-    g = -m.gravity[1]
-    omega = np.abs(np.array([s.omega() for s in m.scenes]))
-    v_max = omega * outer.max() + math.sqrt(2 * g * 2 * outer.max()) + SPEED_FLOOR
-    speed = np.linalg.norm(v, axis=1)
-    lim = SPEED_FACTOR * v_max[m.ball_world]
+    speed = np.sqrt(np.einsum("ij,ij->i", v, v))
     fast = speed > lim
     if fast.any():
         i = int(np.argmax(speed / lim))
@@ -73,7 +84,6 @@ def check(sim, state=None) -> None:
                                f"fastest physical speed in this mill ({v_max[m.ball_world[i]]:.3g} m/s); "
                                + _advice(sim))
     ke = np.bincount(m.ball_world, weights=0.5 * m.mass * speed**2, minlength=m.n_worlds)
-    ke_max = ENERGY_FACTOR * 0.5 * sim.mass_world * v_max**2
     if (ke > ke_max).any():
         w = int(np.argmax(ke / ke_max))
         raise InstabilityError(f"t = {t:.4g} s: the kinetic energy of mill {w} grew to {ke[w]:.3g} J, over "

@@ -121,16 +121,20 @@ class ReadOut:
             a.zero_()
         return out
 
-    def energies(self, state=None):
+    def elastic_numpy(self):
+        """Elastic energy stored in each ball's contacts [J], (n,) float64."""
+        return self.acc.elastic.numpy().astype(np.float64)
+
+    def energies(self, state=None, elastic=None):
         """Per-world kinetic, potential (relative to y = 0) and elastic energy [J];
-        ``state``: a ``state_numpy()`` already read, to save reading it again."""
+        ``state``, ``elastic``: a ``state_numpy()`` and an ``elastic_numpy()`` already read."""
         m = self.model
         x, v, w = state if state is not None else self.state_numpy()
         bw = self.ball_world_np
         nw = m.n_worlds
         ke = 0.5 * m.mass * np.einsum("ij,ij->i", v, v) + 0.5 * m.inertia * np.einsum("ij,ij->i", w, w)
         pe = -m.mass * (x @ m.gravity)
-        el = self.acc.elastic.numpy().astype(np.float64)
+        el = self.elastic_numpy() if elastic is None else elastic
         return (np.bincount(bw, weights=ke, minlength=nw), np.bincount(bw, weights=pe, minlength=nw),
                 np.bincount(bw, weights=el, minlength=nw))
 

@@ -52,7 +52,12 @@ class RunResult:
 
 
 class Probe:
-    """Collects the time series of a Simulation at sample points."""
+    """Collects the time series of a Simulation at sample points.
+
+    A sample is read from the device (``read``: the state, the accumulators, the clock —
+    what the next steps would change) and then turned into a row (``process``: energies,
+    centre of mass, the power routes), so that a GPU run can process one sample while the
+    device makes the next (``warpmill.run.Lag``)."""
 
     def __init__(self, sim: Simulation):
         self.sim = sim
@@ -67,23 +72,32 @@ class Probe:
         """The (positions, velocities, spins) read at the last sample."""
         self.sim.take_accumulators()
 
-    def sample(self) -> dict:
+    def read(self) -> dict:
+        """What a sample needs from the device now (the rest is ``process``)."""
         sim = self.sim
-        dt_int = sim.time - self.t_last
         imp, dn, dtn = sim.take_accumulators()
-        omega = sim.omega_np
+        self.state = sim.state_numpy()
+        return {"time": sim.time, "imp": imp, "dn": dn, "dtn": dtn, "state": self.state,
+                "elastic": sim.elastic_numpy(), "omega": sim.omega_np.copy(), "liner_angle": sim.liner_angle(),
+                "t_rot": self.t_rot}
+
+    def process(self, raw: dict) -> dict:
+        """The series row of a sample ``read`` before."""
+        sim = self.sim
+        t = raw["time"]
+        dt_int = t - self.t_last
+        imp, dn, dtn, omega = raw["imp"], raw["dn"], raw["dtn"], raw["omega"]
         torque = imp / dt_int if dt_int > 0 else np.zeros_like(imp)
         self.work += omega * imp
         self.diss += dn + dtn
-        self.state = sim.state_numpy()  # read once per sample: energies, centre of mass, guards
-        ke, pe, el = sim.energies(self.state)
-        com = sim.centre_of_mass(self.state[0])
+        ke, pe, el = sim.energies(raw["state"], raw["elastic"])
+        com = sim.centre_of_mass(raw["state"][0])
         g = -sim.model.gravity[1]
-        rev = np.zeros_like(omega) if self.t_rot is None else (sim.time - self.t_rot) / self.periods
+        rev = np.zeros_like(omega) if raw["t_rot"] is None else (t - raw["t_rot"]) / self.periods
         row = {
-            "time": sim.time,
+            "time": t,
             "revolution": rev,
-            "liner_angle": sim.liner_angle(),
+            "liner_angle": raw["liner_angle"],
             "torque": torque,
             "power_torque": omega * torque,
             "power_balance": omega * sim.mass_world * g * com[:, 0],
@@ -98,12 +112,61 @@ class Probe:
             "com_x": com[:, 0],
             "com_y": com[:, 1],
         }
-        self.t_last = sim.time
+        self.t_last = t
         self.rows.append(row)
         return row
 
+    def sample(self) -> dict:
+        return self.process(self.read())
+
     def series(self) -> dict:
         return {k: np.array([r[k] for r in self.rows]) for k in SERIES}
+
+
+SAMPLE_THREAD = None
+"""Whether a run processes its samples on a second thread (``Lag``); None: on a GPU only."""
+
+
+class Lag:
+    """Runs the host's work on a sample (its row, the guards, the file) one sample behind
+    the stepping on a GPU: the work of sample k is done on a second thread while the device
+    makes the steps to sample k + 1 (the thread waits on the device with the GIL released),
+    so it costs no wall time while it is shorter than those steps.  Jobs run in order; a
+    job's exception (an ``InstabilityError`` of the guards) is raised by the next ``post``
+    or by ``close``, before anything after it is written.  On the CPU (``threaded=False``)
+    each job runs at once, where the stepping already uses the cores."""
+
+    def __init__(self, threaded: bool):
+        self.pool = None
+        if threaded:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self.pool = ThreadPoolExecutor(1, thread_name_prefix="warpmill-sample")
+        self.pending = None
+
+    def wait(self):
+        if self.pending is not None:
+            fut, self.pending = self.pending, None
+            fut.result()
+
+    def post(self, job):
+        if self.pool is None:
+            job()
+            return
+        self.wait()
+        self.pending = self.pool.submit(job)
+
+    def close(self, error: bool = False):
+        """Wait for the last job (``error``: the run is failing already; the job's own
+        exception is then dropped, so the first error is the one raised)."""
+        try:
+            self.wait()
+        except BaseException:
+            if not error:
+                raise
+        finally:
+            if self.pool is not None:
+                self.pool.shutdown(wait=True)
 
 
 def steady_state(series: dict, w: int, start_rev: float, end_rev: float) -> dict:
@@ -165,6 +228,21 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
 
     retire = retirements(steps_plan)
 
+    lag = Lag(threaded=(not sim.device.is_cpu) if SAMPLE_THREAD is None else SAMPLE_THREAD)
+
+    def sample_job(raw, check=True, ev=None, frame=None):
+        def job():
+            row = probe.process(raw)
+            if writer is not None:
+                writer.append_series(row)
+            if check:
+                guards.check(sim, raw["state"], raw["time"])  # raises InstabilityError with the cause and the step to use
+            if writer is not None and ev is not None:
+                writer.append_events(ev)
+            if writer is not None and frame is not None:
+                writer.append_frame(*frame)
+        return job
+
     def advance(end):
         """Step to step count ``end`` of the plan, sampling and writing frames at its points,
         and retiring finished worlds (``retirements``)."""
@@ -181,36 +259,40 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
             while retire and retire[0][0] <= k:
                 sim.set_active_worlds(retire.pop(0)[1])
             if retiring and not steps_plan.is_sample(k):
-                row = probe.sample()  # the retired world's last interval ends here
-                if writer is not None:
-                    writer.append_series(row)
+                lag.post(sample_job(probe.read(), check=False))  # the retired world's last interval ends here
             sampled = steps_plan.is_sample(k)
+            framed = writer is not None and steps_plan.is_frame(k)
             if sampled:
-                row = probe.sample()
-                if writer is not None:
-                    writer.append_series(row)
-                guards.check(sim, probe.state)  # raises InstabilityError with the cause and the step to use
+                raw = probe.read()
+                ev = None
                 if sim.features.events:
                     ev = sim.take_events()
                     events.append(ev)
-                    if writer is not None:
-                        writer.append_events(ev)
-            if writer is not None and steps_plan.is_frame(k):
-                x, v, w = probe.state if sampled else sim.state_numpy()
-                writer.append_frame(sim.time, sim.liner_angle(), x, v, w)
+                frame = (raw["time"], raw["liner_angle"], *raw["state"]) if framed else None
+                lag.post(sample_job(raw, ev=ev, frame=frame))
+            elif framed:
+                x, v, w = sim.state_numpy()
+                fr = (sim.time, sim.liner_angle(), x, v, w)
+                lag.post(lambda fr=fr: writer.append_frame(*fr))
             if progress is not None:
                 progress(done, total)
 
-    advance(steps_plan.settle_steps)
-    sim.set_omega(omega)
-    probe.t_rot = sim.time
-    res_t_rot = sim.time
-    probe.sample()  # close the settling interval; its row is start-up
-    advance(steps_plan.total_steps)
-    if sim.time > probe.t_last + 0.5 * dt:  # close the last, partial interval
-        row = probe.sample()
-        if writer is not None:
-            writer.append_series(row)
+    failed = True
+    try:
+        advance(steps_plan.settle_steps)
+        sim.set_omega(omega)
+        probe.t_rot = sim.time
+        res_t_rot = sim.time
+        raw = probe.read()
+        lag.post(lambda raw=raw: probe.process(raw))  # close the settling interval; its row is start-up (not written)
+        advance(steps_plan.total_steps)
+        lag.wait()
+        if sim.time > probe.t_last + 0.5 * dt:  # close the last, partial interval
+            lag.post(sample_job(probe.read(), check=False))
+        lag.wait()
+        failed = False
+    finally:
+        lag.close(error=failed)
     wall = time.perf_counter() - t_wall0
     compute = time.perf_counter() - t_compute
     series = probe.series()

@@ -64,6 +64,13 @@ def _worker_name():
 
 
 # ----------------------------------------------------------------------------- the worker task
+FLUSH_EVERY = 2000
+"""Appends between two flushes of a world's file in a batch.  The files are temporaries,
+renamed onto their names only when the batch completes, so nothing is read from them
+mid-run; a flush (open, append, close) costs ~10 ms, and a GPU batch of 36 worlds with
+the default 50 spent more time flushing than stepping."""
+
+
 class WorldSplitter:
     """Writer-like object for ``warpmill.run.run``: takes the batch's series rows, frames
     and events (``append_series``, ``append_frame``, ``append_events``) and writes each
@@ -90,7 +97,7 @@ class WorldSplitter:
         try:
             for w, (s, p) in enumerate(zip(scenes, self.tmp_paths)):
                 self.writers.append(RunWriter(p, s.to_toml(), s.to_dict(), self._static(w), 1,
-                                              series_names=series_names))
+                                              series_names=series_names, flush_every=FLUSH_EVERY))
         except BaseException:
             self.abort()
             raise
