@@ -29,12 +29,12 @@ def _batches(scenes):
     return out
 
 
-def time_stepping(scenes, device, steps):
+def time_stepping(scenes, device, steps, **kw):
     import warp as wp
 
     from warpmill.engine import Simulation
 
-    sim = Simulation([s.with_overrides([f'run.device="{device}"']) for s in scenes])
+    sim = Simulation([s.with_overrides([f'run.device="{device}"']) for s in scenes], **kw)
     sim.set_omega(np.array([s.omega() for s in sim.scenes]))
     sim.step(200)
     wp.synchronize_device(sim.device)
@@ -51,7 +51,7 @@ def time_stepping(scenes, device, steps):
     for _ in range(n):
         sim.acc.move_flag.numpy()
     out["flag_readback_us"] = 1e6 * (time.perf_counter() - t0) / n
-    g = sim._graph() if sim.graphs else None
+    g = sim._graph(sim.check_every) if sim.graphs else None
     if g is not None:
         wp.synchronize_device(sim.device)
         t0 = time.perf_counter()
@@ -64,6 +64,19 @@ def time_stepping(scenes, device, steps):
             wp.capture_launch(g)
         wp.synchronize_device(sim.device)
         out["graph_K_steps_queued_us"] = 1e6 * (time.perf_counter() - t0) / n
+        for bd in (32, 64, 128):
+            sim.block_dim = bd
+            sim._graphs = {}
+            gb = sim._graph(sim.check_every)
+            wp.capture_launch(gb)
+            wp.synchronize_device(sim.device)
+            t0 = time.perf_counter()
+            for _ in range(n):
+                wp.capture_launch(gb)
+                wp.synchronize_device(sim.device)
+            out[f"graph_waited_us_block{bd}"] = 1e6 * (time.perf_counter() - t0) / n
+        sim.block_dim = None
+        sim._graphs = {}
     t0 = time.perf_counter()
     for _ in range(10):
         sim.build_neighbors()
@@ -112,6 +125,11 @@ def main(argv=None):
             r = time_stepping(scenes, a.device, a.steps)
             print(key, " ".join(f"{k}={v:.1f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()),
                   flush=True)
+            if key[1] in (0.01, 0.03) and key[0] == "2d":
+                for off in (("liner",), ("ball_ball",)):
+                    r = time_stepping(scenes, a.device, a.steps // 2, compile_out=off)
+                    print(key, "without", off[0], f"us_per_step={r['us_per_step']:.1f}",
+                          f"graph_waited={r.get('graph_K_steps_waited_us', 0):.1f}", flush=True)
     wall, steps, text = profile_sweep(batches[(a.profile_dim, a.profile_size)], a.device)
     print(f"sweep of {a.profile_dim} {a.profile_size}: {steps} steps in {wall:.2f} s = {1e6 * wall / steps:.1f} us a step")
     print(text)

@@ -216,6 +216,8 @@ class Simulation(ReadOut):
         self.graphs = bool(graphs) and self.threads == 1
         """Steps between flag checks run as one recorded graph (one thread only)."""
         self._graphs = {}
+        self.block_dim = None
+        """Threads per block of a graph's launches (None: Warp's default, 256)."""
         self.graph_replays = 0
         self.graph_steps = 0
         """Steps run inside replayed graphs (the rest were launched one by one)."""
@@ -411,9 +413,9 @@ class Simulation(ReadOut):
                 with wp.ScopedCapture(device=self.device) as cap:
                     for _ in range(n_steps):
                         if self.k_pairs is not None:
-                            wp.launch(self.k_pairs, dim=n, device=self.device,
+                            wp.launch(self.k_pairs, dim=n, device=self.device, block_dim=self.block_dim,
                                       inputs=self._pair_inputs(self.nlist, 0, 0, a))
-                        wp.launch(self.k_step, dim=n, device=self.device,
+                        wp.launch(self.k_step, dim=n, device=self.device, block_dim=self.block_dim,
                                   inputs=self._step_inputs(self.nlist, 0, 0, a, b))
                         a, b = b, a
             except Exception as e:  # noqa: BLE001  (a device or driver without graph capture)
