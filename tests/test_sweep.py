@@ -126,6 +126,56 @@ def test_plan_batches_groups_by_time_step_and_caps():
     assert all(len(b) == 1 for b in sweep.plan_batches(pts, batch=1))
 
 
+def test_plan_batches_balance_the_full_study_over_two_workers():
+    """The reference study's ball-steps (balls x steps of each run, from its plan) are very
+    uneven: the 10 mm runs at 10-40 % critical hold ~40 % of them.  Two workers that each take
+    the next batch as they free up (the batches going out largest first) must end within
+    a few per cent of each other, and no batch of several runs may exceed a sixth of the total."""
+    from warpmill.plan import plan
+    from warpmill.report.study import study_scenes
+
+    pts = sweep.prepare(study_scenes(), "/nonexistent")
+    cost = {p.id: p.n_balls * plan(p.scene).worlds[0].end_step for p in pts}
+    total = sum(cost.values())
+    batches = sweep.plan_batches(pts, batch=16, n_workers=2)
+    assert sorted(p.id for b in batches for p in b) == sorted(cost)
+    sizes = [sum(cost[p.id] for p in b) for b in batches]
+    assert sizes == sorted(sizes, reverse=True)
+    assert all(c <= total / 6 for b, c in zip(batches, sizes) if len(b) > 1)
+    loads = [0, 0]
+    for c in sizes:  # list scheduling, as the workers take them
+        loads[loads.index(min(loads))] += c
+    assert max(loads) <= 0.52 * total, [x / total for x in loads]
+    one = sweep.plan_batches(pts, batch=256, n_workers=1)  # one worker (a GPU): one batch per key
+    assert len(one) == len({sweep.batch_key(p.scene) for p in pts})
+
+
+def test_local_workers_share_the_cores(monkeypatch):
+    """A run that leaves its threads to the engine (run.threads = 0) gets one thread in a
+    worker that has one core of its own (two workers on two cores), and the engine's choice
+    where the worker has the machine."""
+    from warpmill.sweep import worker
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake(scenes, threads=None, **kw):
+        seen.append(threads)
+        raise Stop
+
+    monkeypatch.setattr("warpmill.engine.Simulation", fake)
+    runs = [{"id": "a", "scene": tiny(), "path": "/nonexistent/a.h5", "fail": None}]
+    for cores in (1, None, 2):
+        res = worker.run_batch({"runs": runs, "n_gpus": 0, "attempt": 1, "cores": cores})
+        assert res[0]["status"] == "failed"
+    assert seen == [1, None, None]
+    pinned = [{**runs[0], "scene": tiny("run.threads=2")}]
+    worker.run_batch({"runs": pinned, "n_gpus": 0, "attempt": 1, "cores": 1})
+    assert seen[-1] is None  # a scene's own choice stands
+
+
 def test_pick_device():
     assert sweep.pick_device("cpu", 3, 2, env={}) == "cpu"
     assert sweep.pick_device("cuda", 0, 2, env={}) == "cuda:0"

@@ -22,11 +22,25 @@ from .worker import _error_text, local_gpu_count, run_batch
 
 
 # ----------------------------------------------------------------------------- planning
+BATCHES_PER_WORKER = 3
+"""With several workers, no batch holds more than 1 / (this x workers) of the sweep's
+ball-steps, so the workers end close together (the batches go out largest first)."""
+
+
+def run_cost(it) -> int:
+    """Ball-steps of one run (its balls x its end step): what it costs a CPU worker."""
+    return int(it.n_balls) * int(end_step(it.scene))
+
+
 def plan_batches(items, batch: int = 16, n_workers: int = 1) -> list[list]:
     """Group items (objects with .scene and .n_balls) into batches: small mills with equal
     ``batch_key``, runs of like length together (longest first), at most ``batch`` per
-    batch, in near-equal chunks; batches are split
-    further while there are fewer of them than workers.  Large mills run alone."""
+    batch.  With one worker (a GPU) a key's runs are cut into near-equal chunks.  With
+    several, a batch also holds at most 1 / (BATCHES_PER_WORKER x workers) of all the
+    ball-steps (``run_cost``; a world retires at its own end, so a batch costs about the
+    sum of its worlds'), and the batches come largest first, so that workers taking the
+    next batch as they free up end together; batches are split further while there are
+    fewer of them than workers.  Large mills run alone."""
     groups: dict = {}
     out = []
     for it in items:
@@ -41,14 +55,27 @@ def plan_batches(items, batch: int = 16, n_workers: int = 1) -> list[list]:
         cuts = np.cumsum([0] + [q + (i < r) for i in range(k)])
         return [its[a:b] for a, b in zip(cuts[:-1], cuts[1:])]
 
+    cap = math.inf
+    if n_workers > 1:
+        cap = sum(run_cost(it) for it in items) / (BATCHES_PER_WORKER * n_workers)
     for its in groups.values():
         its.sort(key=lambda it: -end_step(it.scene))  # runs of like length share a batch
-        out.extend(chunks(its, math.ceil(len(its) / batch)))
+        for part in chunks(its, math.ceil(len(its) / batch)):
+            cur, cost = [], 0
+            for it in part:
+                if cur and cost + run_cost(it) > cap:
+                    out.append(cur)
+                    cur, cost = [], 0
+                cur.append(it)
+                cost += run_cost(it)
+            out.append(cur)
     while len(out) < n_workers:
         big = max(range(len(out)), key=lambda i: len(out[i]), default=None)
         if big is None or len(out[big]) < 2:
             break
         out[big:big + 1] = chunks(out[big], 2)
+    if n_workers > 1:
+        out.sort(key=lambda b: -sum(run_cost(it) for it in b))  # largest first
     return out
 
 
@@ -164,6 +191,10 @@ def _execute(pending, scheduler, workers, batch, retries, progress, n_gpus, fake
     if cuda:
         n_local = min(n_local, n_gpus) if workers else n_gpus
     by_id = {p.id: p for p in pending}
+    # local CPU workers share the cores: a run left to choose (run.threads = 0) gets its share,
+    # so two workers on two cores do not each start two threads that spin at a barrier
+    cores_each = max(1, (os.cpu_count() or 1) // n_local) if (scheduler is None and not cuda and n_local > 1) \
+        else None
     bar = None
     if progress:
         from tqdm import tqdm
@@ -177,7 +208,7 @@ def _execute(pending, scheduler, workers, batch, retries, progress, n_gpus, fake
             p.row["attempts"] = p.attempts
         return {"runs": [{"id": p.id, "scene": p.scene, "path": p.path,
                           "fail": _injected(fail_rules, p, p.attempts)} for p in batch_pts],
-                "n_gpus": n_gpus if scheduler is None else 0, "fake_gpus": fake,
+                "n_gpus": n_gpus if scheduler is None else 0, "fake_gpus": fake, "cores": cores_each,
                 "attempt": max(p.attempts for p in batch_pts)}
 
     def finish(results):

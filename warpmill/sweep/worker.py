@@ -232,7 +232,7 @@ def run_batch(spec: dict) -> list[dict]:
     if not todo:
         return results
     try:
-        results += _run_worlds(todo, device, run_device, worker, spec.get("attempt", 1), t0)
+        results += _run_worlds(todo, device, run_device, worker, spec.get("attempt", 1), t0, spec.get("cores"))
     except Exception as e:  # noqa: BLE001
         err = _error_text(e)
         if os.environ.get("WARPMILL_SWEEP_TRACEBACK"):
@@ -246,7 +246,9 @@ def _failed(r, err, device, worker, t0, size):
             "worker": worker, "wall_time_s": time.perf_counter() - t0, "batch_size": size}
 
 
-def _run_worlds(todo, device, run_device, worker, attempt, t0):
+def _run_worlds(todo, device, run_device, worker, attempt, t0, cores=None):
+    """Run the worlds of a batch as one Simulation; ``cores``: the CPU cores this worker may
+    use (None: all), which caps the threads of a scene that leaves them to the engine."""
     from ..engine import Simulation
     from ..run import SERIES, run
 
@@ -259,7 +261,8 @@ def _run_worlds(todo, device, run_device, worker, attempt, t0):
         if s.run.device != run_device:
             s = s.with_overrides([f"run.device={json.dumps(run_device)}"])
         scenes.append(s)
-    sim = Simulation(scenes)
+    threads = 1 if (cores is not None and cores < 2 and scenes[0].run.threads == 0) else None
+    sim = Simulation(scenes, threads=threads)
     try:
         split = WorldSplitter(sim.model, scenes, [r["path"] for r in todo], SERIES)
         try:
