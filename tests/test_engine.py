@@ -243,6 +243,44 @@ def test_fill_is_reproducible_from_the_seed_and_does_not_overlap():
         assert np.median(a[:, 1]) < 0.0  # in the lower part of the mill
 
 
+@pytest.mark.parametrize("dim", ["2d", "slab"])
+def test_pipelined_flag_look_acts_one_interval_late_within_its_margin(dim):
+    """The GPU's pipelined look (``Simulation.pipeline``: the flags of interval i are acted on
+    while interval i + 1 runs), run here on the CPU: the trigger keeps a margin of two
+    intervals, and at every late look, before it acts, no ball has moved half the skin since
+    the list was built and the list holds every touching pair; a run of events and
+    rebuilds matches the every-step check (and events all arrive)."""
+    s = scene(dim, **{"mill.speed_percent_critical": 90.0, "run.events": True})
+    pipe = Simulation(s, threads=1, lazy_flags=True, graphs=False, pipeline=True)
+    lazy = Simulation(s, threads=1, lazy_flags=True, graphs=False, pipeline=False)
+    eager = Simulation(s, threads=1, lazy_flags=False)
+    v_b_dt = (0.5 * lazy.model.skin - lazy.trigger) / lazy.check_every
+    assert pipe.trigger == pytest.approx(0.5 * pipe.model.skin - 2 * pipe.check_every * v_b_dt)
+    assert pipe.check_every <= lazy.check_every // 2 + 1
+    looks = []
+    resolve = pipe._resolve
+
+    def checked(slot):
+        x = pipe.state_numpy()[0]
+        moved = np.linalg.norm(x - pipe.walls.x_build.numpy(), axis=1).max()
+        looks.append(moved)
+        assert moved <= 0.5 * pipe.model.skin
+        assert not untracked_touching_pairs(pipe).any()
+        resolve(slot)
+
+    pipe._resolve = checked
+    for sim in (pipe, eager):
+        sim.set_omega(s.omega())
+        sim.step(3000)
+    assert len(looks) > 3000 / pipe.check_every * 0.9 and pipe.n_rebuilds > 3
+    assert max(looks) > pipe.trigger  # rebuilds were asked for, and acted on late
+    np.testing.assert_allclose(sum(pipe.energies()), sum(eager.energies()), rtol=0.05)
+    ev_p, ev_e = pipe.take_events(close_open=True), eager.take_events(close_open=True)
+    assert abs(len(ev_p) - len(ev_e)) <= 0.05 * len(ev_e)
+    with pytest.raises(ValueError, match="lazy_flags"):
+        Simulation(s, threads=1, lazy_flags=False, pipeline=True)
+
+
 @pytest.mark.parametrize("dim", ["2d", "3d"])
 def test_lazy_rebuild_check_misses_no_contact(dim):
     """The GPU's scheme (flags read every K steps, trigger lowered to keep a margin),

@@ -109,6 +109,7 @@ class Simulation(ReadOut):
         graphs: bool | None = None,
         compile_out: tuple = (),
         pair_list: str | None = None,
+        pipeline: bool | None = None,
     ):
         init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -214,6 +215,14 @@ class Simulation(ReadOut):
         if graphs and not self.lazy_flags:
             raise ValueError("graphs=True needs lazy_flags (the flags are looked at once per graph)")
         self.graphs = bool(graphs) and self.threads == 1
+        if pipeline is None:
+            pipeline = (not cpu) and self.lazy_flags
+        if pipeline and not self.lazy_flags:
+            raise ValueError("pipeline=True needs lazy_flags")
+        self.pipeline = bool(pipeline)
+        """Look at the flags of an interval while the device runs the next (``_post_check``)."""
+        self._pending = None
+        self._ck = 0
         """Steps between flag checks run as one recorded graph (one thread only)."""
         self._graphs = {}
         self.block_dim = None
@@ -221,10 +230,13 @@ class Simulation(ReadOut):
         self.graph_replays = 0
         self.graph_steps = 0
         """Steps run inside replayed graphs (the rest were launched one by one)."""
+        n_flags = sum(len(a) for a in self._flag_arrays())
         if not cpu:  # the flags and event counts come back in one wait to pinned host memory
-            self._flags_host = wp.zeros(sum(len(a) for a in self._flag_arrays()), dtype=wp.int32, device="cpu",
-                                        pinned=True)
+            self._flags_host = wp.zeros(n_flags, dtype=wp.int32, device="cpu", pinned=True)
             self._flags_np = self._flags_host.numpy()
+        # two more such buffers for the pipeline's looks (``_post_check``), with their events
+        self._ck_host = [wp.zeros(n_flags, dtype=wp.int32, device="cpu", pinned=not cpu) for _ in range(2)]
+        self._ck_events = [None if cpu else wp.Event(dev) for _ in range(2)]
         self._set_check_interval()
         self.build_neighbors()
         if positions is not None and overlaps != "allow":
@@ -441,8 +453,10 @@ class Simulation(ReadOut):
             r_out = max(gm.outer_radius for gm in m.liners)
             w_max = max(float(np.max(np.abs(self.omega_np))), max(abs(s.omega()) for s in self.scenes))
             v_b = 1.5 * (w_max * r_out + math.sqrt(4 * g * r_out) + 1e-3)
-            k = int(max(1, min(64, 0.25 * m.skin / (v_b * self.dt))))
-            self.trigger = 0.5 * m.skin - k * v_b * self.dt
+            # a pipelined look acts one interval late: the margin covers two intervals
+            lag = 2 if self.pipeline else 1
+            k = int(max(1, min(64, 0.25 * m.skin / (lag * v_b * self.dt))))
+            self.trigger = 0.5 * m.skin - lag * k * v_b * self.dt
         else:
             self.trigger = 0.5 * m.skin
         self.check_every = k
@@ -486,7 +500,48 @@ class Simulation(ReadOut):
             self._since_check += k
             if self._since_check >= self.check_every:
                 self._since_check = 0
-                self._check_flags()
+                if self.pipeline:
+                    self._post_check()
+                else:
+                    self._check_flags()
+        if self.pipeline:
+            self._resolve_pending()  # on return every flag has been acted on
+
+    def _post_check(self):
+        """Pipelined look at the flags: queue their copy (for the interval just queued) and
+        act on the copy of the interval before, which the device finished while it runs
+        this one.  When that copy asks for a rebuild, slot growth or a drain, everything
+        queued is waited for and the flags are read fresh (``_check_flags``); the copy of
+        this interval is then dropped."""
+        slot, self._ck = self._ck, 1 - self._ck
+        at = 0
+        for a in self._flag_arrays():
+            if self.device.is_cpu:
+                self._ck_host[slot].numpy()[at:at + len(a)] = a.numpy()
+            else:
+                wp.copy(self._ck_host[slot], a, at, 0, len(a))
+            at += len(a)
+        if not self.device.is_cpu:
+            self.device.stream.record_event(self._ck_events[slot])
+        prev, self._pending = self._pending, slot
+        if prev is not None:
+            self._resolve(prev)
+
+    def _resolve(self, slot: int):
+        if self._ck_events[slot] is not None:
+            wp.synchronize_event(self._ck_events[slot])
+        flags = self._ck_host[slot].numpy()
+        cuts = np.cumsum([len(a) for a in self._flag_arrays()])
+        move, over, counts = np.split(flags, cuts[:-1])
+        full = self.features.events and counts.max() > self.acc.ev_buf.shape[1] - self.event_log.margin
+        if move.any() or (self.features.liner_slots and over.any()) or full:
+            self._pending = None
+            self._check_flags()
+
+    def _resolve_pending(self):
+        if self._pending is not None:
+            slot, self._pending = self._pending, None
+            self._resolve(slot)
 
     def _flag_arrays(self):
         """What the host looks at every K steps: the rebuild flags, the slot-overflow flags, the

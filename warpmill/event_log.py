@@ -35,6 +35,8 @@ class EventLog:
         buffer cannot overflow however rarely it is drained.  Returns whether it was re-made."""
         sim = self.sim
         k = getattr(sim, "check_every", 1)  # (1 while the engine is being made)
+        if getattr(sim, "pipeline", False):
+            k *= 2  # a pipelined look sees the fill one interval late
         self.margin = self._most(k)
         need = self._most(max(k, sim.drain_every)) + self.margin
         if sim.acc.ev_buf.shape[1] >= need:
