@@ -10,6 +10,6 @@ cd /tmp/site || exit 1
 timeout "${3:-90}" python3 "$R/benchmarks/gpu_profile.py" --steps 1500 > "$OUT/profile.log" 2>&1
 grep "^('" "$OUT/profile.log"; grep "^sweep of" "$OUT/profile.log"
 timeout "${4:-170}" python3 -c "import sys; from warpmill.cli import main; sys.exit(main(sys.argv[1:]))" \
-  bench --device cuda:0 --big --groups sizes,batch --json "$OUT/bench_gpu.json" --plot "$OUT/bench_gpu.png" \
+  bench --device cuda:0 --big --groups sizes batch --json "$OUT/bench_gpu.json" --plot "$OUT/bench_gpu.png" \
   > "$OUT/bench_gpu.log" 2>&1
 echo "bench rc $?"; grep -v "^  (settled" "$OUT/bench_gpu.log" | tail -25
