@@ -2,11 +2,13 @@
 between them inside the kernel.
 
 A half list's step is two passes (the pairs, then each ball's step, which reads what every
-pair added), so two CPU threads must meet between them.  Meeting in Python costs an OS
+pair added), so two CPU threads must meet between them, and again before the next step.  Meeting in Python costs an OS
 wake-up each time (~100-140 us on the 2-core VM, against ~0.7 ms a thread for the whole
-step of the headline mill): here each thread runs one kernel a step, ``thread_step``, that
-loops over its part of the pairs, waits at a spin barrier for the other thread (native
-atomics, the GIL released), then loops over its range of balls.  What each ball computes,
+step of the headline mill): here each thread runs one kernel for up to
+``STEPS_PER_LAUNCH`` steps, ``thread_step``, that loops over its part of the pairs, waits
+at a spin barrier for the other thread (native atomics, the GIL released), loops over its
+range of balls, and meets the other again before the next step; it stops early after a
+step that asks the host for a list rebuild, so the host still acts after that very step.  What each ball computes,
 and in what order the sums are added, is what the two kernels do: one and two threads agree
 bit for bit.
 
@@ -28,6 +30,8 @@ from .types import make_types
 
 BARRIER_SPIN_LIMIT = 1 << 30
 """Pause instructions a thread waits at the barrier before it gives up (~15 s)."""
+STEPS_PER_LAUNCH = 8
+"""Most steps one launch of each thread makes (one Python hand-off, ~130 us, per launch)."""
 BARRIER_ERROR = 2
 """Index of the error word in the barrier array (after the two counters)."""
 
@@ -58,8 +62,8 @@ def make_thread_step_kernel(feat: Features):
     _pairs, pair_ball = make_pair_pass(feat)
     _step, step_ball = make_step_funcs(feat)
 
-    @wp.kernel(module="unique")
-    def thread_step(
+    @wp.func
+    def one_step(
         pair_offset: int,
         pair_count: int,
         order: wp.array(dtype=int),
@@ -78,10 +82,6 @@ def make_thread_step_kernel(feat: Features):
         state_out: T.State,
         sums: T.PairSums,
     ):
-        """Thread ``me`` (0 or 1, also its flag and event slot): the pairs of balls
-        order[pair_offset : pair_offset + pair_count], the barrier (``meet`` = 0 skips it:
-        the warm-up call; ``spin_limit``: BARRIER_SPIN_LIMIT), then the step of balls
-        step_offset .. + step_count."""
         step_index = state_in.clock[0]
         for q in range(pair_count):
             pair_ball(order[pair_offset + q], me, step_index, model, state_in, nlist, acc_out, sums)
@@ -90,5 +90,64 @@ def make_thread_step_kernel(feat: Features):
         for q in range(step_count):
             step_ball(step_offset + q, me, step_index, half_skin, model, state_in, nlist, walls, acc_out, state_out,
                       sums)
+
+    @wp.func
+    def must_stop(acc_out: T.Accumulators, flags: wp.array(dtype=wp.int32)) -> bool:
+        """A step asked the host for a list rebuild or more liner slots (or a thread was lost)."""
+        stop = flags[2] != 0
+        for k in range(acc_out.move_flag.shape[0]):
+            if acc_out.move_flag[k] != 0:
+                stop = True
+        for k in range(acc_out.overflow.shape[0]):
+            if acc_out.overflow[k] != 0:
+                stop = True
+        return stop
+
+    @wp.kernel(module="unique")
+    def thread_step(
+        pair_offset: int,
+        pair_count: int,
+        order: wp.array(dtype=int),
+        step_offset: int,
+        step_count: int,
+        me: int,
+        meet: int,
+        n_steps: int,
+        stop_on_flags: int,
+        spin_limit: wp.int64,
+        flags: wp.array(dtype=wp.int32),
+        done: wp.array(dtype=wp.int32),
+        half_skin: float_t,
+        model: T.Model,
+        state_a: T.State,
+        nlist: T.NeighborList,
+        walls: T.WallContacts,
+        acc_out: T.Accumulators,
+        state_b: T.State,
+        sums: T.PairSums,
+    ):
+        """Thread ``me`` (0 or 1, also its flag and event slot), up to ``n_steps`` steps from
+        state_a (the states alternate): in each, the pairs of balls order[pair_offset :
+        pair_offset + pair_count], the barrier (``meet`` = 0 skips it: the warm-up call;
+        ``spin_limit``: BARRIER_SPIN_LIMIT), then the step of balls step_offset .. +
+        step_count.  Between two steps both threads meet again and, with ``stop_on_flags``,
+        stop after a step that set a rebuild or slot-overflow flag (both read the flags
+        after the meeting, before either can set one again: the flags are set only in the
+        balls' step, after the next meeting), so the host acts on them as it would after
+        every step.  Writes the steps made into done[me]."""
+        s = int(0)
+        while s < n_steps:
+            if s % 2 == 0:
+                one_step(pair_offset, pair_count, order, step_offset, step_count, me, meet, spin_limit, flags,
+                         half_skin, model, state_a, nlist, walls, acc_out, state_b, sums)
+            else:
+                one_step(pair_offset, pair_count, order, step_offset, step_count, me, meet, spin_limit, flags,
+                         half_skin, model, state_b, nlist, walls, acc_out, state_a, sums)
+            s += 1
+            if s < n_steps:
+                barrier(flags, me, spin_limit)
+                if stop_on_flags != 0 and must_stop(acc_out, flags):
+                    break
+        done[me] = s
 
     return thread_step

@@ -111,6 +111,30 @@ def test_pair_pass_writes_only_the_part_of_the_balls_it_runs():
         np.testing.assert_allclose(f[part].sum(axis=0), 0.0, atol=1e-9 * np.abs(f[part]).max())
 
 
+@pytest.mark.parametrize("dim", ["2d", "slab"])
+def test_two_threads_several_steps_a_launch_equal_one_thread(dim):
+    """Two threads make up to STEPS_PER_LAUNCH steps a launch, meeting between steps, and stop
+    after a step that asks for a rebuild or more liner slots: with the flags looked at after
+    every step (lazy_flags off), that is one thread's schedule, so the runs are bit-identical
+    (states, accumulators, events) through rebuilds, with far fewer launches than steps."""
+    from helpers import assert_same_run
+    from warpmill.kernels.two_threads import STEPS_PER_LAUNCH
+
+    s = scene(dim, **{"run.events": True, "run.precision": "float64", "mill.speed_percent_critical": 90.0})
+    one = Simulation(s, threads=1, lazy_flags=False, liner_slots=1)
+    two = Simulation(s, threads=2, lazy_flags=False, liner_slots=1)
+    assert two.k_thread is not None and two.steps_per_launch == STEPS_PER_LAUNCH > 1
+    for sim in (one, two):
+        sim.step(700)
+        sim.set_omega(s.omega())
+        sim.step(1301)
+    launches = two.launch_counts["thread_step"] / 2
+    assert two.n_rebuilds == one.n_rebuilds > 5 and two.n_slot_overflows == one.n_slot_overflows
+    assert launches < 2001 / 2  # several steps a launch
+    assert launches > 2001 / STEPS_PER_LAUNCH  # ... cut short where a step asked for a rebuild
+    assert_same_run(one, two)
+
+
 def test_two_threads_that_lose_each_other_raise_instead_of_hanging(monkeypatch):
     """Two CPU threads meet inside one launch each (kernels/two_threads.py); when one never
     comes (here: its launch is dropped), the other gives up after the spin limit and the
@@ -120,7 +144,7 @@ def test_two_threads_that_lose_each_other_raise_instead_of_hanging(monkeypatch):
     monkeypatch.setattr(two_threads, "BARRIER_SPIN_LIMIT", 10_000_000)  # ~0.1 s instead of ~15 s
     sim = Simulation(scene("3d"), threads=2)
     sim.step(3)  # both threads: fine
-    assert sim.launch_counts["thread_step"] >= 6
+    assert sim.launch_counts["thread_step"] >= 2  # (one launch of up to STEPS_PER_LAUNCH steps each)
 
     def alone(fn0, fn1, kernel, timed=False):
         fn0()  # the second thread's launch is lost

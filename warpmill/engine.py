@@ -24,7 +24,7 @@ from warpmill.kernels.features import Features
 from warpmill.kernels.neighbors import make_neighbor_kernels
 from warpmill.kernels.step import make_step_kernel
 from warpmill.kernels import two_threads
-from warpmill.kernels.two_threads import BARRIER_ERROR, make_thread_step_kernel
+from warpmill.kernels.two_threads import BARRIER_ERROR, STEPS_PER_LAUNCH, make_thread_step_kernel
 from warpmill.kernels.types import make_types
 
 from . import state as st
@@ -195,8 +195,12 @@ class Simulation(ReadOut):
         self.k_pairs = make_pair_kernel(self.features) if (self.half_list and self.features.ball_ball) else None
         self.k_thread = make_thread_step_kernel(self.features) if (self.k_pairs and self.threads == 2) else None
         """Two CPU threads on a half list: one launch a step each, meeting inside it (two_threads.py)."""
+        self.steps_per_launch = STEPS_PER_LAUNCH if self.k_thread is not None else 1
+        """Most steps one launch makes (two threads on a half list; the event buffer holds them)."""
         self.barrier = wp.zeros(3, dtype=wp.int32, device="cpu")
         self._barrier_np = self.barrier.numpy()
+        self._done = wp.zeros(2, dtype=wp.int32, device="cpu")
+        self._done_np = self._done.numpy()
         self.ball_world_np = m.ball_world
         self.mass_world = np.bincount(m.ball_world, weights=m.mass, minlength=m.n_worlds)
         self._forget_launches()
@@ -356,10 +360,11 @@ class Simulation(ReadOut):
         if hasattr(self, "_barrier_np"):
             self._barrier_np[:] = 0  # no launch in flight: the two threads' counters start again
 
-    def _thread_launch(self, lst: int, me: int, meet: int = 1):
-        """Thread ``me``'s share of a half-list step (``kernels/two_threads.py``): its part of
-        the pairs, the barrier, its range of the balls (split where the threads' times balance)."""
-        key = ("thread", id(self.state), lst, me, meet)
+    def _thread_launch(self, lst: int, me: int, meet: int = 1, n_steps: int = 1, stop: int = 0):
+        """Thread ``me``'s share of up to ``n_steps`` half-list steps (``kernels/two_threads.py``):
+        its part of the pairs, the barrier, its range of the balls (split where the threads'
+        times balance); ``stop``: end after a step that set a flag."""
+        key = ("thread", id(self.state), lst, me, meet, n_steps, stop)
         half = self.split.at
         rec = self._launches.get(key)
         if rec is None or rec[1] != half:
@@ -367,19 +372,24 @@ class Simulation(ReadOut):
             pairs = ((0, at), (at, n - at))[me] if meet else (0, 0)
             balls = ((0, half), (half, n - half))[me] if meet else (0, 0)
             rec = self._launches[key] = (wp.launch(self.k_thread, dim=1, device=self.device, record_cmd=True, inputs=[
-                pairs[0], pairs[1], self.pair_order, balls[0], balls[1], me, meet,
-                wp.int64(two_threads.BARRIER_SPIN_LIMIT), self.barrier,
+                pairs[0], pairs[1], self.pair_order, balls[0], balls[1], me, meet, n_steps, stop,
+                wp.int64(two_threads.BARRIER_SPIN_LIMIT), self.barrier, self._done,
                 self.float_t(self.trigger), self.dmodel, self.state, self.lists[lst], self.walls, self.acc,
                 self.state_next, self.sums]), half)
         rec[0].launch()
         self.launch_counts["thread_step"] += 1
 
-    def _two_thread_step(self, lst: int):
+    def _two_thread_step(self, lst: int, n_steps: int, stop: int) -> int:
+        """Up to ``n_steps`` steps on two threads; returns the steps made."""
         first_call(self.k_thread, lambda: self._thread_launch(lst, 0, meet=0))
-        self.split.both(lambda: self._thread_launch(lst, 0), lambda: self._thread_launch(lst, 1), self.k_thread,
-                        timed=True)
+        self.split.both(lambda: self._thread_launch(lst, 0, 1, n_steps, stop),
+                        lambda: self._thread_launch(lst, 1, 1, n_steps, stop), self.k_thread, timed=True)
         if self._barrier_np[BARRIER_ERROR]:
             raise RuntimeError("the two CPU threads lost each other at the barrier of a step (one stopped)")
+        k0, k1 = (int(k) for k in self._done_np)
+        if k0 != k1 or not 1 <= k0 <= n_steps:
+            raise RuntimeError(f"the two CPU threads made {k0} and {k1} steps (asked for {n_steps})")
+        return k0
 
     def _recorded(self, name: str, kernel, inputs, key, off: int, cnt: int):
         """A recorded launch of ``kernel`` (recorded once per ``key``, replayed with the step
@@ -486,15 +496,22 @@ class Simulation(ReadOut):
             else:
                 lst = self.nlist
                 if self.k_thread is not None and 0 < self.pair_at < self.n_active and self.n_active >= 2:
-                    self._two_thread_step(lst)
+                    # several steps a launch: to the next look at the flags (lazy), or up to
+                    # STEPS_PER_LAUNCH, stopping after a step that set one (every-step look)
+                    eager = self.check_every == 1
+                    most = min(self.steps_per_launch, n_steps - done,
+                               self.steps_per_launch if eager else self.check_every - self._since_check)
+                    k = self._two_thread_step(lst, most, int(eager))
+                    if k % 2:
+                        self.state, self.state_next = self.state_next, self.state
                 else:
                     if self.k_pairs is not None:
                         self.split.run(lambda off, cnt, slot: self._pair_launch(lst, off, cnt, slot), self.k_pairs,
                                        at=self.pair_at)
                     self.split.run(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step,
                                    timed=True)
-                self.state, self.state_next = self.state_next, self.state
-                k = 1
+                    self.state, self.state_next = self.state_next, self.state
+                    k = 1
             done += k
             self.step_index += k
             self._since_check += k

@@ -34,7 +34,7 @@ class EventLog:
         steps, and ``drain_if_full`` drains once less than K steps' worth is left, so the
         buffer cannot overflow however rarely it is drained.  Returns whether it was re-made."""
         sim = self.sim
-        k = getattr(sim, "check_every", 1)  # (1 while the engine is being made)
+        k = max(getattr(sim, "check_every", 1), getattr(sim, "steps_per_launch", 1))  # (1 while being made)
         if getattr(sim, "pipeline", False):
             k *= 2  # a pipelined look sees the fill one interval late
         self.margin = self._most(k)
