@@ -62,3 +62,32 @@ def test_cuda_lazy_rebuild_check_misses_no_contact(dim):
     for _ in range(30):
         sim.step(sim.check_every * 7)
         assert not untracked_touching_pairs(sim).any()
+
+
+def test_cuda_pipelined_flag_look_keeps_its_margin():
+    """The pipelined look on the GPU (flags copied to pinned memory with an event, acted on one
+    interval late): before every late look acts, no ball has moved half the skin since the
+    list was built and the list holds every touching pair; events and energy match the
+    plain look."""
+    s = scene("2d", **{"run.device": "cuda:0", "mill.speed_percent_critical": 90.0, "run.events": True})
+    pipe = Simulation(s, pipeline=True)
+    plain = Simulation(s, pipeline=False)
+    assert pipe.pipeline and not plain.pipeline and pipe.check_every < plain.check_every
+    looks = []
+    resolve = pipe._resolve
+
+    def checked(slot):
+        x = pipe.state_numpy()[0]
+        looks.append(np.linalg.norm(x - pipe.walls.x_build.numpy(), axis=1).max())
+        assert looks[-1] <= 0.5 * pipe.model.skin
+        assert not untracked_touching_pairs(pipe).any()
+        resolve(slot)
+
+    pipe._resolve = checked
+    for sim in (pipe, plain):
+        sim.set_omega(s.omega())
+        sim.step(3000)
+    assert len(looks) > 100 and pipe.n_rebuilds > 3
+    np.testing.assert_allclose(sum(pipe.energies()), sum(plain.energies()), rtol=0.05)
+    ev_p, ev_q = pipe.take_events(close_open=True), plain.take_events(close_open=True)
+    assert abs(len(ev_p) - len(ev_q)) <= 0.05 * len(ev_q)

@@ -48,6 +48,10 @@ replayed); larger ones check every step from Python, where the lazy scheme's low
 rebuild trigger would cost more rebuilds than the launches cost (benchmarks/bench_engine.py).
 Two threads follow the same schedule as one, so their results agree bit for bit."""
 
+PIPELINE_DEFAULT = False
+"""Whether a GPU run looks at its flags pipelined (``Simulation(pipeline=...)``) by default: off
+until it has run on a GPU (tested on the CPU; tests/test_cuda.py has its GPU test)."""
+
 TWO_THREAD_MIN_BALLS = 6000
 """Below this many balls a second CPU thread costs more than it saves: a hand-off
 between threads costs ~100-150 us per step on the 2-core machine (benchmarks/bench_engine.py)."""
@@ -220,7 +224,7 @@ class Simulation(ReadOut):
             raise ValueError("graphs=True needs lazy_flags (the flags are looked at once per graph)")
         self.graphs = bool(graphs) and self.threads == 1
         if pipeline is None:
-            pipeline = (not cpu) and self.lazy_flags
+            pipeline = PIPELINE_DEFAULT and (not cpu) and self.lazy_flags
         if pipeline and not self.lazy_flags:
             raise ValueError("pipeline=True needs lazy_flags")
         self.pipeline = bool(pipeline)
