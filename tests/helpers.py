@@ -52,6 +52,24 @@ def untracked_touching_pairs(sim):
     return touching & ~listed
 
 
+def watch_late_looks(sim) -> list:
+    """Wrap a pipelined Simulation's late look at the flags (``_resolve``): before each acts,
+    assert that no ball has moved half the skin since the list was built and that the list
+    holds every touching pair.  Returns the list the largest moves are appended to."""
+    looks = []
+    resolve = sim._resolve
+
+    def checked(slot):
+        x = sim.state_numpy()[0]
+        looks.append(np.linalg.norm(x - sim.walls.x_build.numpy(), axis=1).max())
+        assert looks[-1] <= 0.5 * sim.model.skin
+        assert not untracked_touching_pairs(sim).any()
+        resolve(slot)
+
+    sim._resolve = checked
+    return looks
+
+
 def head_on_impact(device="cpu", dim="2d", e=0.4, integrator="verlet", steps_per_contact=1000.0,
                    speed=1.0, gap=0.004, d=0.03, max_steps=100000):
     """Two balls of diameter d meet head-on at closing speed 2 ``speed`` (no gravity, no

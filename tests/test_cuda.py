@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from helpers import analytic_contact_time, head_on_impact, scene, sphere_mass, untracked_touching_pairs
+from helpers import (analytic_contact_time, head_on_impact, scene, sphere_mass, untracked_touching_pairs,
+                     watch_late_looks)
 from warpmill.engine import Simulation
 from warpmill.run import run
 
@@ -73,17 +74,7 @@ def test_cuda_pipelined_flag_look_keeps_its_margin():
     pipe = Simulation(s, pipeline=True)
     plain = Simulation(s, pipeline=False)
     assert pipe.pipeline and not plain.pipeline and pipe.check_every < plain.check_every
-    looks = []
-    resolve = pipe._resolve
-
-    def checked(slot):
-        x = pipe.state_numpy()[0]
-        looks.append(np.linalg.norm(x - pipe.walls.x_build.numpy(), axis=1).max())
-        assert looks[-1] <= 0.5 * pipe.model.skin
-        assert not untracked_touching_pairs(pipe).any()
-        resolve(slot)
-
-    pipe._resolve = checked
+    looks = watch_late_looks(pipe)
     for sim in (pipe, plain):
         sim.set_omega(s.omega())
         sim.step(3000)

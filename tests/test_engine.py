@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from helpers import liner_springs, scene, untracked_touching_pairs
+from helpers import liner_springs, scene, untracked_touching_pairs, watch_late_looks
 from warpmill.engine import Simulation
 from warpmill.kernels.ball_ball import make_all_pairs_kernel
 from warpmill.schema import FIRST_ELEMENT_ID, SHELL_ID
@@ -257,18 +257,7 @@ def test_pipelined_flag_look_acts_one_interval_late_within_its_margin(dim):
     v_b_dt = (0.5 * lazy.model.skin - lazy.trigger) / lazy.check_every
     assert pipe.trigger == pytest.approx(0.5 * pipe.model.skin - 2 * pipe.check_every * v_b_dt)
     assert pipe.check_every <= lazy.check_every // 2 + 1
-    looks = []
-    resolve = pipe._resolve
-
-    def checked(slot):
-        x = pipe.state_numpy()[0]
-        moved = np.linalg.norm(x - pipe.walls.x_build.numpy(), axis=1).max()
-        looks.append(moved)
-        assert moved <= 0.5 * pipe.model.skin
-        assert not untracked_touching_pairs(pipe).any()
-        resolve(slot)
-
-    pipe._resolve = checked
+    looks = watch_late_looks(pipe)
     for sim in (pipe, eager):
         sim.set_omega(s.omega())
         sim.step(3000)
