@@ -54,6 +54,19 @@ def barrier(flags: wp.array(dtype=wp.int32), me: int, limit: wp.int64):  # noqa:
     ...
 
 
+@wp.func_native("""
+#if defined(__x86_64__) || defined(_M_X64) || defined(__i386__)
+return (double)__builtin_ia32_rdtsc();
+#else
+return 0.0;
+#endif
+""")
+def cycles() -> wp.float64:
+    """The CPU's time-stamp counter (0 where there is none): what a thread's share of a step
+    costs, without the waits at the barriers, for balancing the split."""
+    ...
+
+
 @functools.cache
 def make_thread_step_kernel(feat: Features):
     """``thread_step``: one CPU thread's share of a half-list step (launched with dim = 1)."""
@@ -81,15 +94,18 @@ def make_thread_step_kernel(feat: Features):
         acc_out: T.Accumulators,
         state_out: T.State,
         sums: T.PairSums,
-    ):
+    ) -> wp.float64:
+        """One step of this thread's share; returns the cycles its balls' step took."""
         step_index = state_in.clock[0]
         for q in range(pair_count):
             pair_ball(order[pair_offset + q], me, step_index, model, state_in, nlist, acc_out, sums)
         if meet != 0:
             barrier(flags, me, spin_limit)
+        t0 = cycles()
         for q in range(step_count):
             step_ball(step_offset + q, me, step_index, half_skin, model, state_in, nlist, walls, acc_out, state_out,
                       sums)
+        return cycles() - t0
 
     @wp.func
     def must_stop(acc_out: T.Accumulators, flags: wp.array(dtype=wp.int32)) -> bool:
@@ -117,6 +133,7 @@ def make_thread_step_kernel(feat: Features):
         spin_limit: wp.int64,
         flags: wp.array(dtype=wp.int32),
         done: wp.array(dtype=wp.int32),
+        work: wp.array(dtype=wp.float64),
         half_skin: float_t,
         model: T.Model,
         state_a: T.State,
@@ -134,14 +151,17 @@ def make_thread_step_kernel(feat: Features):
         stop after a step that set a rebuild or slot-overflow flag (both read the flags
         after the meeting, before either can set one again: the flags are set only in the
         balls' step, after the next meeting), so the host acts on them as it would after
-        every step.  Writes the steps made into done[me]."""
+        every step.  Writes the steps made into done[me] and adds the cycles its balls' steps
+        took (the waits left out) to work[me]: the threads leave the launch together, so its
+        wall time cannot tell which share is the larger."""
         s = int(0)
+        busy = wp.float64(0.0)
         while s < n_steps:
             if s % 2 == 0:
-                one_step(pair_offset, pair_count, order, step_offset, step_count, me, meet, spin_limit, flags,
+                busy += one_step(pair_offset, pair_count, order, step_offset, step_count, me, meet, spin_limit, flags,
                          half_skin, model, state_a, nlist, walls, acc_out, state_b, sums)
             else:
-                one_step(pair_offset, pair_count, order, step_offset, step_count, me, meet, spin_limit, flags,
+                busy += one_step(pair_offset, pair_count, order, step_offset, step_count, me, meet, spin_limit, flags,
                          half_skin, model, state_b, nlist, walls, acc_out, state_a, sums)
             s += 1
             if s < n_steps:
@@ -149,5 +169,6 @@ def make_thread_step_kernel(feat: Features):
                 if stop_on_flags != 0 and must_stop(acc_out, flags):
                     break
         done[me] = s
+        work[me] = work[me] + busy
 
     return thread_step

@@ -135,6 +135,23 @@ def test_two_threads_several_steps_a_launch_equal_one_thread(dim):
     assert_same_run(one, two)
 
 
+def test_two_threads_balance_their_balls_by_the_work_inside_the_launch():
+    """Both threads leave a launch together (they meet between steps), so the split of the balls
+    is balanced by what each thread's balls took inside it (time-stamp cycles, the waits left
+    out): a split put at an eighth of the balls moves most of the way to the middle at the
+    next rebuild.  (A split balanced by the launches' wall times would not move.)"""
+    s = scene("slab", **{"mill.speed_percent_critical": 90.0})
+    sim = Simulation(s, threads=2, lazy_flags=False)
+    sim.step(200)
+    n = sim.n_active
+    sim.split.at = n // 8
+    sim._forget_launches()
+    r0 = sim.n_rebuilds
+    while sim.n_rebuilds == r0:
+        sim.step(8)
+    assert sim.split.at > n // 3, (sim.split.at, n)
+
+
 def test_two_threads_that_lose_each_other_raise_instead_of_hanging(monkeypatch):
     """Two CPU threads meet inside one launch each (kernels/two_threads.py); when one never
     comes (here: its launch is dropped), the other gives up after the spin limit and the

@@ -205,6 +205,8 @@ class Simulation(ReadOut):
         self._barrier_np = self.barrier.numpy()
         self._done = wp.zeros(2, dtype=wp.int32, device="cpu")
         self._done_np = self._done.numpy()
+        self._work = wp.zeros(2, dtype=wp.float64, device="cpu")
+        self._work_np = self._work.numpy()
         self.ball_world_np = m.ball_world
         self.mass_world = np.bincount(m.ball_world, weights=m.mass, minlength=m.n_worlds)
         self._forget_launches()
@@ -377,7 +379,7 @@ class Simulation(ReadOut):
             balls = ((0, half), (half, n - half))[me] if meet else (0, 0)
             rec = self._launches[key] = (wp.launch(self.k_thread, dim=1, device=self.device, record_cmd=True, inputs=[
                 pairs[0], pairs[1], self.pair_order, balls[0], balls[1], me, meet, n_steps, stop,
-                wp.int64(two_threads.BARRIER_SPIN_LIMIT), self.barrier, self._done,
+                wp.int64(two_threads.BARRIER_SPIN_LIMIT), self.barrier, self._done, self._work,
                 self.float_t(self.trigger), self.dmodel, self.state, self.lists[lst], self.walls, self.acc,
                 self.state_next, self.sums]), half)
         rec[0].launch()
@@ -387,7 +389,10 @@ class Simulation(ReadOut):
         """Up to ``n_steps`` steps on two threads; returns the steps made."""
         first_call(self.k_thread, lambda: self._thread_launch(lst, 0, meet=0))
         self.split.both(lambda: self._thread_launch(lst, 0, 1, n_steps, stop),
-                        lambda: self._thread_launch(lst, 1, 1, n_steps, stop), self.k_thread, timed=True)
+                        lambda: self._thread_launch(lst, 1, 1, n_steps, stop), self.k_thread)
+        if self._work_np.min() > 0:  # the balls' shares, timed inside the launch (``balance``)
+            self.split.add_times(*self._work_np)
+        self._work_np[:] = 0
         if self._barrier_np[BARRIER_ERROR]:
             raise RuntimeError("the two CPU threads lost each other at the barrier of a step (one stopped)")
         k0, k1 = (int(k) for k in self._done_np)

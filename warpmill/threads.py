@@ -93,6 +93,10 @@ class Split:
         if timed:
             self._times += (t_a, t_b)
 
+    def add_times(self, t_a: float, t_b: float):
+        """Add what the two halves of the balls took (any unit) since the last ``balance``."""
+        self._times += (t_a, t_b)
+
     def balance(self):
         """Move the split so that both threads take as long, from the halves' times since the
         last call (each half's cost spread evenly over its balls).  A ball's work is mostly
