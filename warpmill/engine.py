@@ -11,7 +11,6 @@ kernel is gather-only, so the result does not depend on the split.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import warnings
 from collections import Counter
@@ -32,14 +31,10 @@ from .device import init_warp
 from .event_log import EventLog
 from .threads import Split, first_call
 from .model import Model, build_model
+from .flags import DRAIN_EVERY, FlagLooks
 from .readout import ReadOut
 from .scene import Scene
 
-
-DRAIN_EVERY = 8
-"""The ended-event buffer holds what the slots can end in this many steps at least (and in
-one more flag-check interval); it is drained when it could fill before the next check
-(``EventLog.drain_if_full``), and at every sample."""
 
 GRAPH_MAX_BALLS = 1000
 """CPU runs of fewer balls look at the flags every K steps (lazy flags) and, on one thread,
@@ -57,7 +52,7 @@ TWO_THREAD_MIN_BALLS = 6000
 between threads costs ~100-150 us per step on the 2-core machine (benchmarks/bench_engine.py)."""
 
 
-class Simulation(ReadOut):
+class Simulation(ReadOut, FlagLooks):
     """A batch of mills on one device.
 
     Parameters: ``scenes`` (one Scene or a list: one world each), optional
@@ -457,36 +452,8 @@ class Simulation(ReadOut):
             g = self._graphs[key] = cap.graph
         return g
 
-    def _set_check_interval(self):
-        """How often the host looks at the rebuild and overflow flags.
-
-        CPU: every step (the flags are host memory).  GPU: every K steps, to keep the
-        host from waiting on the device each step.  Then the kernel's rebuild trigger
-        is lowered from skin/2 to skin/2 - K v_b dt, with v_b = 1.5 x the fastest physical
-        speed in the mill (liner tip speed + free fall across the diameter; the guards
-        stop a run at 3x): no ball can cross the remaining margin between two looks."""
-        m = self.model
-        k = 1
-        if self.lazy_flags:
-            g = -m.gravity[1]
-            r_out = max(gm.outer_radius for gm in m.liners)
-            w_max = max(float(np.max(np.abs(self.omega_np))), max(abs(s.omega()) for s in self.scenes))
-            v_b = 1.5 * (w_max * r_out + math.sqrt(4 * g * r_out) + 1e-3)
-            # a pipelined look acts one interval late: the margin covers two intervals
-            lag = 2 if self.pipeline else 1
-            k = int(max(1, min(64, 0.25 * m.skin / (lag * v_b * self.dt))))
-            self.trigger = 0.5 * m.skin - lag * k * v_b * self.dt
-        else:
-            self.trigger = 0.5 * m.skin
-        self.check_every = k
-        if self.features.events:
-            self.drain_every = max(DRAIN_EVERY, k)
-            self._size_event_buffer()
-        self._forget_launches()
-
     def step(self, n_steps: int = 1):
         """Advance n_steps time steps."""
-        cpu = self.device.is_cpu
         done = 0
         while done < n_steps:
             # a graph of the steps to the next flag check (or the end of this call); only
@@ -532,75 +499,6 @@ class Simulation(ReadOut):
                     self._check_flags()
         if self.pipeline:
             self._resolve_pending()  # on return every flag has been acted on
-
-    def _post_check(self):
-        """Pipelined look at the flags: queue their copy (for the interval just queued) and
-        act on the copy of the interval before, which the device finished while it runs
-        this one.  When that copy asks for a rebuild, slot growth or a drain, everything
-        queued is waited for and the flags are read fresh (``_check_flags``); the copy of
-        this interval is then dropped."""
-        slot, self._ck = self._ck, 1 - self._ck
-        at = 0
-        for a in self._flag_arrays():
-            if self.device.is_cpu:
-                self._ck_host[slot].numpy()[at:at + len(a)] = a.numpy()
-            else:
-                wp.copy(self._ck_host[slot], a, at, 0, len(a))
-            at += len(a)
-        if not self.device.is_cpu:
-            self.device.stream.record_event(self._ck_events[slot])
-        prev, self._pending = self._pending, slot
-        if prev is not None:
-            self._resolve(prev)
-
-    def _resolve(self, slot: int):
-        if self._ck_events[slot] is not None:
-            wp.synchronize_event(self._ck_events[slot])
-        flags = self._ck_host[slot].numpy()
-        cuts = np.cumsum([len(a) for a in self._flag_arrays()])
-        move, over, counts = np.split(flags, cuts[:-1])
-        full = self.features.events and counts.max() > self.acc.ev_buf.shape[1] - self.event_log.margin
-        if move.any() or (self.features.liner_slots and over.any()) or full:
-            self._pending = None
-            self._check_flags()
-
-    def _resolve_pending(self):
-        if self._pending is not None:
-            slot, self._pending = self._pending, None
-            self._resolve(slot)
-
-    def _flag_arrays(self):
-        """What the host looks at every K steps: the rebuild flags, the slot-overflow flags, the
-        event buffer's fill."""
-        return self.acc.move_flag, self.acc.overflow, self.acc.ev_count
-
-    def _check_flags(self):
-        """Rebuild the list when a ball moved past the trigger, grow full liner slots,
-        drain the event buffer when it could fill: at the end of every ``check_every`` steps."""
-        cpu = self.device.is_cpu
-        arrays = self._flag_arrays()
-        if cpu:
-            move, over, counts = self._move_np, self._overflow_np, self._ev_count_np
-        else:  # all in one wait
-            at = 0
-            for a in arrays:
-                wp.copy(self._flags_host, a, at, 0, len(a))
-                at += len(a)
-            wp.synchronize_stream(self.device.stream)
-            cuts = np.cumsum([len(a) for a in arrays])
-            move, over, counts = np.split(self._flags_np, cuts[:-1])
-        if self.features.events:  # first: a rebuild or a slot growth may drain it and re-make it
-            self.event_log.drain_if_full(counts)
-        if move.any():
-            if cpu:
-                self._move_np[:] = 0
-            else:
-                self.acc.move_flag.zero_()
-            self.build_neighbors()
-        if self.features.liner_slots and over.any():
-            self.acc.overflow.zero_()
-            self.n_slot_overflows += 1
-            self._grow_slots()
 
     # ------------------------------------------------------------------ control
     def set_active_worlds(self, k: int):
