@@ -220,6 +220,7 @@ class Simulation(ReadOut, FlagLooks):
         if graphs and not self.lazy_flags:
             raise ValueError("graphs=True needs lazy_flags (the flags are looked at once per graph)")
         self.graphs = bool(graphs) and self.threads == 1
+        """Steps between flag checks run as one recorded graph (one thread only)."""
         if pipeline is None:
             pipeline = PIPELINE_DEFAULT and (not cpu) and self.lazy_flags
         if pipeline and not self.lazy_flags:
@@ -228,7 +229,6 @@ class Simulation(ReadOut, FlagLooks):
         """Look at the flags of an interval while the device runs the next (``_post_check``)."""
         self._pending = None
         self._ck = 0
-        """Steps between flag checks run as one recorded graph (one thread only)."""
         self._graphs = {}
         self.block_dim = None
         """Threads per block of a graph's launches (None: Warp's default, 256)."""

@@ -45,10 +45,14 @@ class EventLog:
         sim.acc.ev_buf = wp.zeros((2, need), dtype=Event, device=sim.device)
         return True
 
+    def could_fill(self, counts: np.ndarray) -> bool:
+        """Whether a buffer filled to ``counts`` could overflow in the steps to the next look."""
+        return bool(counts.max() > self.sim.acc.ev_buf.shape[1] - self.margin)
+
     def drain_if_full(self, counts: np.ndarray):
         """At a flag check, with ``counts`` the buffer's fill now: drain it when the next K
         steps could overflow it."""
-        if counts.max() > self.sim.acc.ev_buf.shape[1] - self.margin:
+        if self.could_fill(counts):
             self.drain(counts)
 
     def drain(self, counts: np.ndarray | None = None):

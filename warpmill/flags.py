@@ -60,13 +60,7 @@ class FlagLooks:
         queued is waited for and the flags are read fresh (``_check_flags``); the copy of
         this interval is then dropped."""
         slot, self._ck = self._ck, 1 - self._ck
-        at = 0
-        for a in self._flag_arrays():
-            if self.device.is_cpu:
-                self._ck_host[slot].numpy()[at:at + len(a)] = a.numpy()
-            else:
-                wp.copy(self._ck_host[slot], a, at, 0, len(a))
-            at += len(a)
+        self._copy_flags(self._ck_host[slot])
         if not self.device.is_cpu:
             self.device.stream.record_event(self._ck_events[slot])
         prev, self._pending = self._pending, slot
@@ -76,10 +70,8 @@ class FlagLooks:
     def _resolve(self, slot: int):
         if self._ck_events[slot] is not None:
             wp.synchronize_event(self._ck_events[slot])
-        flags = self._ck_host[slot].numpy()
-        cuts = np.cumsum([len(a) for a in self._flag_arrays()])
-        move, over, counts = np.split(flags, cuts[:-1])
-        full = self.features.events and counts.max() > self.acc.ev_buf.shape[1] - self.event_log.margin
+        move, over, counts = self._split_flags(self._ck_host[slot].numpy())
+        full = self.features.events and self.event_log.could_fill(counts)
         if move.any() or (self.features.liner_slots and over.any()) or full:
             self._pending = None
             self._check_flags()
@@ -94,21 +86,31 @@ class FlagLooks:
         event buffer's fill."""
         return self.acc.move_flag, self.acc.overflow, self.acc.ev_count
 
+    def _copy_flags(self, host):
+        """Queue a copy of the flag arrays, one after the other, into the host array ``host``."""
+        at = 0
+        for a in self._flag_arrays():
+            if self.device.is_cpu:
+                host.numpy()[at:at + len(a)] = a.numpy()
+            else:
+                wp.copy(host, a, at, 0, len(a))
+            at += len(a)
+
+    def _split_flags(self, flags: np.ndarray):
+        """(rebuild flags, slot-overflow flags, event counts) of a copy made by ``_copy_flags``."""
+        cuts = np.cumsum([len(a) for a in self._flag_arrays()])
+        return np.split(flags, cuts[:-1])
+
     def _check_flags(self):
         """Rebuild the list when a ball moved past the trigger, grow full liner slots,
         drain the event buffer when it could fill: at the end of every ``check_every`` steps."""
         cpu = self.device.is_cpu
-        arrays = self._flag_arrays()
         if cpu:
             move, over, counts = self._move_np, self._overflow_np, self._ev_count_np
         else:  # all in one wait
-            at = 0
-            for a in arrays:
-                wp.copy(self._flags_host, a, at, 0, len(a))
-                at += len(a)
+            self._copy_flags(self._flags_host)
             wp.synchronize_stream(self.device.stream)
-            cuts = np.cumsum([len(a) for a in arrays])
-            move, over, counts = np.split(self._flags_np, cuts[:-1])
+            move, over, counts = self._split_flags(self._flags_np)
         if self.features.events:  # first: a rebuild or a slot growth may drain it and re-make it
             self.event_log.drain_if_full(counts)
         if move.any():

@@ -68,16 +68,13 @@ class Probe:
         self.diss = np.zeros(nw)
         self.t_rot = None  # time the rotation started
         self.periods = np.array([s.revolution_period() for s in sim.scenes])
-        self.state = None
-        """The (positions, velocities, spins) read at the last sample."""
         self.sim.take_accumulators()
 
     def read(self) -> dict:
         """What a sample needs from the device now (the rest is ``process``)."""
         sim = self.sim
         imp, dn, dtn = sim.take_accumulators()
-        self.state = sim.state_numpy()
-        return {"time": sim.time, "imp": imp, "dn": dn, "dtn": dtn, "state": self.state,
+        return {"time": sim.time, "imp": imp, "dn": dn, "dtn": dtn, "state": sim.state_numpy(),
                 "elastic": sim.elastic_numpy(), "omega": sim.omega_np.copy(), "liner_angle": sim.liner_angle(),
                 "t_rot": self.t_rot}
 
