@@ -82,3 +82,32 @@ def test_cuda_pipelined_flag_look_keeps_its_margin():
     np.testing.assert_allclose(sum(pipe.energies()), sum(plain.energies()), rtol=0.05)
     ev_p, ev_q = pipe.take_events(close_open=True), plain.take_events(close_open=True)
     assert abs(len(ev_p) - len(ev_q)) <= 0.05 * len(ev_q)
+
+
+def test_cuda_sweep_batches_side_by_side_give_what_they_give_one_after_another(tmp_path, monkeypatch):
+    """A CUDA sweep on one GPU runs its batches side by side, one stream each
+    (``warpmill.streams``): every world's series and summary must equal the same sweep run
+    batch after batch (the batches are the same, and a GPU batch does not depend on the
+    launch order or on what else runs on the card)."""
+    from warpmill.io import read_run
+    from warpmill.sweep import execute, run_sweep
+    from warpmill.sweep.grid import run_id
+
+    short = {"mill.radius": 0.1, "media.diameter": 0.02, "time.settle": 0.02, "time.revolutions": 0.2,
+             "time.steady_start_rev": 0.0, "time.sample_interval": 0.004, "run.events": True,
+             "run.device": "cuda"}
+    scenes = [scene("2d", **{**short, "mill.speed_percent_critical": p, "run.seed": k})
+              for k, p in enumerate((40.0, 55.0, 70.0, 85.0, 60.0, 75.0))]
+    out = {}
+    for side in (1, 3):
+        monkeypatch.setattr(execute, "STREAMS_PER_GPU", side)
+        d = tmp_path / f"side{side}"
+        rows = run_sweep(scenes, d, workers=1, batch=2, progress=False)
+        assert rows.done == len(scenes) and rows.failed == 0, [r["error"] for r in rows]
+        out[side] = [read_run(d / "runs" / f"{run_id(s)}.h5") for s in scenes]
+    for a, b in zip(out[1], out[3]):
+        assert a["summary"]["batch_worlds"] == 2
+        for k in a["series"]:
+            np.testing.assert_array_equal(a["series"][k], b["series"][k], err_msg=k)
+        for k in ("power_torque_W", "power_balance_W", "events"):
+            assert a["summary"][k] == b["summary"][k], k

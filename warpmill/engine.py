@@ -27,6 +27,7 @@ from warpmill.kernels.two_threads import BARRIER_ERROR, STEPS_PER_LAUNCH, make_t
 from warpmill.kernels.types import make_types
 
 from . import state as st
+from . import streams
 from .device import init_warp
 from .event_log import EventLog
 from .threads import Split, first_call
@@ -326,6 +327,7 @@ class Simulation(ReadOut, FlagLooks):
                     wp.launch(self.k_build_brute, dim=cnt, device=self.device, inputs=[
                         off, self.dmodel, ft(m.skin), x, old, new, self.walls.x_build])
             self.split.run(launch, kernel)
+            streams.quiet(self.device)
             max_count = int(new.count.numpy()[: self.n_active].max()) if self.n_active else 0
             if max_count <= self.nbr_cap:
                 self.split.balance()
@@ -436,7 +438,7 @@ class Simulation(ReadOut, FlagLooks):
             n = self.n_active
             a, b = self.state, self.state_next
             try:
-                with wp.ScopedCapture(device=self.device) as cap:
+                with streams.capture_guard(self.device), wp.ScopedCapture(device=self.device) as cap:
                     for _ in range(n_steps):
                         if self.k_pairs is not None:
                             wp.launch(self.k_pairs, dim=n, device=self.device, block_dim=self.block_dim,

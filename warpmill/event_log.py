@@ -9,6 +9,7 @@ import warp as wp
 
 from warpmill.kernels.events import Event
 
+from . import streams
 from .schema import KIND_BALL_BALL, element_kind
 
 
@@ -59,6 +60,7 @@ class EventLog:
         """Move the events ended since the last drain to the host (``counts``: the buffer's
         fill, if already read); only the filled part of the buffer is copied."""
         acc = self.sim.acc
+        streams.quiet(self.sim.device)
         if counts is None:
             counts = acc.ev_count.numpy()
         if counts.any():

@@ -16,6 +16,8 @@ import math
 import numpy as np
 import warp as wp
 
+from . import streams
+
 
 DRAIN_EVERY = 8
 """The ended-event buffer holds what the slots can end in this many steps at least (and in
@@ -69,7 +71,7 @@ class FlagLooks:
 
     def _resolve(self, slot: int):
         if self._ck_events[slot] is not None:
-            wp.synchronize_event(self._ck_events[slot])
+            streams.wait_stream(self.device, self._ck_events[slot])
         move, over, counts = self._split_flags(self._ck_host[slot].numpy())
         full = self.features.events and self.event_log.could_fill(counts)
         if move.any() or (self.features.liner_slots and over.any()) or full:
@@ -109,7 +111,7 @@ class FlagLooks:
             move, over, counts = self._move_np, self._overflow_np, self._ev_count_np
         else:  # all in one wait
             self._copy_flags(self._flags_host)
-            wp.synchronize_stream(self.device.stream)
+            streams.wait_stream(self.device)
             move, over, counts = self._split_flags(self._flags_np)
         if self.features.events:  # first: a rebuild or a slot growth may drain it and re-make it
             self.event_log.drain_if_full(counts)

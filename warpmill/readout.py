@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from . import streams
+
 
 class ReadOut:
     """Read-outs of ``warpmill.engine.Simulation`` (see there for the attributes)."""
@@ -108,6 +110,7 @@ class ReadOut:
     def state_numpy(self):
         """(positions, velocities, spins) as float64 numpy arrays, shape (n, 3)."""
         s = self.state
+        streams.quiet(self.device)
         return (s.x.numpy().astype(np.float64), s.v.numpy().astype(np.float64), s.w.numpy().astype(np.float64))
 
     def take_accumulators(self):
@@ -116,6 +119,7 @@ class ReadOut:
         nw = self.model.n_worlds
         bw = self.ball_world_np
         arrays = (self.acc.torque, self.acc.diss_n, self.acc.diss_t)
+        streams.quiet(self.device)
         out = tuple(np.bincount(bw, weights=a.numpy(), minlength=nw) for a in arrays)
         for a in arrays:
             a.zero_()
@@ -123,6 +127,7 @@ class ReadOut:
 
     def elastic_numpy(self):
         """Elastic energy stored in each ball's contacts [J], (n,) float64."""
+        streams.quiet(self.device)
         return self.acc.elastic.numpy().astype(np.float64)
 
     def energies(self, state=None, elastic=None):

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import guards
+from . import guards, streams
 from .engine import Simulation
 from .plan import plan as make_plan
 from .plan import sample_spans
@@ -133,7 +133,8 @@ class Lag:
     or by ``close``, before anything after it is written.  On the CPU (``threaded=False``)
     each job runs at once, where the stepping already uses the cores."""
 
-    def __init__(self, threaded: bool):
+    def __init__(self, threaded: bool, device=None):
+        self.device = device
         self.pool = None
         if threaded:
             from concurrent.futures import ThreadPoolExecutor
@@ -144,7 +145,8 @@ class Lag:
     def wait(self):
         if self.pending is not None:
             fut, self.pending = self.pending, None
-            fut.result()
+            with streams.released(self.device):  # a batch beside others on one GPU lets them go on
+                fut.result()
 
     def post(self, job):
         if self.pool is None:
@@ -225,7 +227,7 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
 
     retire = retirements(steps_plan)
 
-    lag = Lag(threaded=(not sim.device.is_cpu) if SAMPLE_THREAD is None else SAMPLE_THREAD)
+    lag = Lag(threaded=(not sim.device.is_cpu) if SAMPLE_THREAD is None else SAMPLE_THREAD, device=sim.device)
 
     def sample_job(raw, check=True, ev=None, frame=None):
         def job():

@@ -27,6 +27,11 @@ BATCHES_PER_WORKER = 3
 ball-steps, so the workers end close together (the batches go out largest first)."""
 
 
+STREAMS_PER_GPU = 6
+"""A CUDA sweep on one GPU runs up to this many batches side by side, each on its own
+stream (``warpmill.streams``): one study batch leaves most of the card idle."""
+
+
 def run_cost(it) -> int:
     """Ball-steps of one run (its balls x its end step): what it costs a CPU worker."""
     return int(it.n_balls) * int(end_step(it.scene))
@@ -235,6 +240,17 @@ def _execute(pending, scheduler, workers, batch, retries, progress, n_gpus, fake
     try:
         if scheduler is None and n_local == 1:
             queue = plan_batches(pending, batch, 1)
+            side = min(STREAMS_PER_GPU, len(queue)) if (cuda and not fake) else 1
+            if side > 1:  # batches side by side on the GPU, one stream each (warpmill.streams)
+                from ..streams import run_side_by_side
+
+                while queue:
+                    specs, queue = [spec_of(b) for b in queue], []
+                    for _spec, results in run_side_by_side(specs[0]["runs"][0]["scene"].run.device,
+                                                           (lambda s=s: run_batch(s) for s in specs), side):
+                        if isinstance(results, BaseException):
+                            raise results
+                        queue.extend([p] for p in finish(results))
             while queue:
                 queue.extend([p] for p in finish(run_batch(spec_of(queue.pop(0)))))
         else:
