@@ -59,13 +59,14 @@ def make_pair_funcs(feat: Features):
         point), and the normal relative velocity."""
         half = float_t(0.5)
         dist = wp.sqrt(dist2)
-        n = d / dist
+        n = d * (float_t(1.0) / dist)  # one division, not three
         overlap = rsum - dist
         arm_i = -n * (ri - half * overlap)
         arm_j = n * (rj - half * overlap)
         v_rel = vi + wp.cross(wi, arm_i) - (vj + wp.cross(wj, arm_j))
         m_eff = mi * mj / (mi + mj)
-        out = contact_law(n, overlap, v_rel, hist, m_eff, mat.k_n, mat.k_s, mat.zeta, mat.mu, mat.clip, dt)
+        out = contact_law(n, overlap, v_rel, hist, m_eff, mat.k_n, mat.k_s, mat.damp_n, mat.damp_t, mat.mu,
+                          mat.clip, dt)
         return out, arm_i, arm_j, wp.dot(v_rel, n), m_eff
 
     @wp.func
@@ -287,7 +288,7 @@ def make_all_pairs_kernel(feat: Features):
                     arm_j = n * (model.radius[j] - half * overlap)
                     v_rel = v_in[i] + wp.cross(w_in[i], arm_i) - (v_in[j] + wp.cross(w_in[j], arm_j))
                     m_eff = model.mass[i] * model.mass[j] / (model.mass[i] + model.mass[j])
-                    out = contact_law(n, overlap, v_rel, vec3(zero, zero, zero), m_eff, mat.k_n, mat.k_s, mat.zeta,
+                    out = contact_law(n, overlap, v_rel, vec3(zero, zero, zero), m_eff, mat.k_n, mat.k_s, mat.damp_n, mat.damp_t,
                                       mat.mu, mat.clip, model.dt)
                     force = force + out.force
                     torque = torque + wp.cross(arm_i, out.force)

@@ -58,21 +58,23 @@ def make_law(float_t, friction: bool, clip_normal: bool):
         m_eff: float_t,
         k_n: float_t,
         k_s: float_t,
-        zeta: float_t,
+        damp_n: float_t,
+        damp_t: float_t,
         mu: float_t,
         clip: float_t,
         dt: float_t,
     ) -> ContactOut:
         """n: unit normal from partner to ball; overlap > 0 [m]; v_rel: ball velocity
-        relative to the partner at the contact point [m/s]; hist: xi [m]."""
+        relative to the partner at the contact point [m/s]; hist: xi [m]; damp_n, damp_t:
+        2 zeta sqrt(k_n), 2 zeta sqrt(k_s) (``Material``)."""
         zero = float_t(0.0)
         half = float_t(0.5)
         out = ContactOut()
         vn = wp.dot(v_rel, n)
         v_app = -vn
-        # one square root serves both dashpots: c = 2 zeta sqrt(m* k)
+        # one square root serves both dashpots: c = 2 zeta sqrt(m* k) = damp sqrt(m*)
         sqrt_m = wp.sqrt(m_eff)
-        c_n = float_t(2.0) * zeta * sqrt_m * wp.sqrt(k_n)
+        c_n = damp_n * sqrt_m
         f_n = k_n * overlap + c_n * v_app
         if wp.static(clip_normal):
             if clip > zero:
@@ -93,7 +95,7 @@ def make_law(float_t, friction: bool, clip_normal: bool):
                 if h_proj2 > zero:
                     h = h * wp.sqrt(h_len2 / h_proj2)
             h_new = h + v_t * dt
-            c_t = float_t(2.0) * zeta * sqrt_m * wp.sqrt(k_s)
+            c_t = damp_t * sqrt_m
             f_t = -k_s * h_new - c_t * v_t
             f_max = zero
             if f_n > zero:
@@ -104,7 +106,7 @@ def make_law(float_t, friction: bool, clip_normal: bool):
                 if ft_len > zero:
                     f_t = f_t * (f_max / ft_len)
                 if k_s > zero:
-                    h_new = -f_t / k_s
+                    h_new = f_t * (float_t(-1.0) / k_s)
                 else:
                     h_new = vec3(zero, zero, zero)
             e_old = half * k_s * h_len2

@@ -40,8 +40,11 @@ def make_types(feat: Features) -> Types:
         """Normal stiffness [N/m]."""
         k_s: float_t
         """Tangential stiffness [N/m]."""
-        zeta: float_t
-        """Damping ratio of the normal and tangential dashpots [1], from the restitution."""
+        damp_n: float_t
+        """2 zeta sqrt(k_n): the normal dashpot is c_n = damp_n sqrt(m*) [sqrt(kg)/s], zeta the
+        damping ratio from the restitution (the square roots are taken once, on the host)."""
+        damp_t: float_t
+        """2 zeta sqrt(k_s): the tangential dashpot is c_t = damp_t sqrt(m*)."""
         mu: float_t
         """Coulomb friction coefficient [1] (1e30 for no sliding)."""
         clip: float_t

@@ -134,7 +134,8 @@ def make_ball_liner(feat: Features):
                 walls.wall_id[i, slot] = elem
             else:
                 acc_out.overflow[flag_slot] = 1  # contact still computed, without history
-        out = contact_law(n, overlap, v_rel, hist, mi, mat.k_n, mat.k_s, mat.zeta, mat.mu, mat.clip, dt)
+        out = contact_law(n, overlap, v_rel, hist, mi, mat.k_n, mat.k_s, mat.damp_n, mat.damp_t, mat.mu,
+                          mat.clip, dt)
         if wp.static(feat.liner_slots):
             if slot >= 0:
                 if wp.static(feat.friction):
@@ -226,7 +227,8 @@ def make_ball_liner(feat: Features):
                     big_r = model.world_shell_r[w]
                     overlap = ri - (big_r - rho)
                     if overlap > zero and rho > zero:
-                        n = vec3(-xi[0] / rho, -xi[1] / rho, zero)
+                        inv_rho = one / rho
+                        n = vec3(-xi[0] * inv_rho, -xi[1] * inv_rho, zero)
                         q = vec3(-n[0] * big_r, -n[1] * big_r, xi[2])
                         elem = SHELL_ID
                         hit = True
@@ -261,7 +263,7 @@ def make_ball_liner(feat: Features):
                             dist = wp.sqrt(dx * dx + dy * dy)
                             overlap = ri - dist
                             if overlap > zero and dist > zero:
-                                n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
+                                n = vec3(c * dx - s * dy, s * dx + c * dy, zero) * (one / dist)
                                 q = vec3(c * qx - s * qy, s * qx + c * qy, xi[2])
                                 elem = FIRST_ELEMENT_ID + k
                                 hit = True
@@ -275,7 +277,7 @@ def make_ball_liner(feat: Features):
                         if overlap > zero and dist > zero:
                             # the segments' loop is run only for a corner the ball overlaps (rare)
                             if in_corner_region(px, py, p, model.seg_a, model.seg_b, s0, s1):
-                                n = vec3(c * dx - s * dy, s * dx + c * dy, zero) / dist
+                                n = vec3(c * dx - s * dy, s * dx + c * dy, zero) * (one / dist)
                                 q = vec3(c * p[0] - s * p[1], s * p[0] + c * p[1], xi[2])
                                 elem = FIRST_ELEMENT_ID + n_seg_all + k
                                 hit = True
