@@ -98,8 +98,10 @@ def make_pair_funcs(feat: Features):
                 nlist.hist[i, k] = vec3(zero, zero, zero)
         if wp.static(feat.events):
             if i < j:
-                nlist.events[i, k] = ev_f.close(nlist.events[i, k], wp.float64(leftover), acc_out.ev_buf,
-                                                acc_out.ev_count, flag_slot, KIND_BALL_BALL, w, i, j, t_now)
+                ev = nlist.events[i, k]
+                if ev.t0 >= wp.float64(0.0):  # written only when it ends: most listed pairs are apart and closed
+                    nlist.events[i, k] = ev_f.close(ev, wp.float64(leftover), acc_out.ev_buf, acc_out.ev_count,
+                                                    flag_slot, KIND_BALL_BALL, w, i, j, t_now)
         return leftover
 
     @wp.func
