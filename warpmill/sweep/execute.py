@@ -27,9 +27,10 @@ BATCHES_PER_WORKER = 3
 ball-steps, so the workers end close together (the batches go out largest first)."""
 
 
-STREAMS_PER_GPU = 6
+STREAMS_PER_GPU = 1
 """A CUDA sweep on one GPU runs up to this many batches side by side, each on its own
-stream (``warpmill.streams``): one study batch leaves most of the card idle."""
+stream (``warpmill.streams``): one study batch leaves most of the card idle.  1 (one batch
+after another) until tests/test_cuda.py's side-by-side sweep has passed on a GPU; then 6."""
 
 
 def run_cost(it) -> int:
