@@ -6,6 +6,7 @@
 #   study[:S]        `warpmill report --run-study --device cuda` (the full study), timed; its
 #                    report packed into $OUT/study_report.tgz (a later call resumes the sweep)
 #   quickstudy[:S]   the same with --quick
+#   sidestudy[:S]    the full study with 6 batches side by side (WARPMILL_SWEEP_GPU_STREAMS=6)
 #   bench[:S]        `warpmill bench --device cuda:0 --big` (JSON and PNG into $OUT)
 source benchmarks/gpu_setup.sh >/dev/null 2>&1
 set +e
@@ -33,6 +34,7 @@ for part in "$@"; do
              "$R/tests/test_cuda_batch_graphs.py" > "$OUT/cuda_tests.log" 2>&1; echo "rc $?"; tail -25 "$OUT/cuda_tests.log" ;;
     study) study "$lim" "" ;;
     quickstudy) study "$lim" "--quick" ;;
+    sidestudy) WARPMILL_SWEEP_GPU_STREAMS=6 study "$lim" "" ;;
     bench) timeout "$lim" python3 -c "import sys; from warpmill.cli import main; sys.exit(main(sys.argv[1:]))" \
              bench --device cuda:0 --big --json "$OUT/bench_gpu.json" --plot "$OUT/bench_gpu.png" \
              > "$OUT/bench_gpu.log" 2>&1; echo "rc $?"; grep -v "^  (settled" "$OUT/bench_gpu.log" | tail -40 ;;

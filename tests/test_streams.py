@@ -108,3 +108,14 @@ def test_a_share_hands_its_lock_over_only_at_waits():
 @pytest.mark.parametrize("device", [None, "cpu"])
 def test_outside_a_share_the_waits_do_nothing(device):
     quiet(device)  # no member: returns at once
+
+
+@pytest.mark.parametrize("bad", ["0", "65", "six"])
+def test_a_bad_streams_setting_stops_the_sweep_before_it_writes(tmp_path, monkeypatch, bad):
+    from warpmill.sweep import run_sweep
+    from warpmill.sweep.common import SweepError
+
+    monkeypatch.setenv("WARPMILL_SWEEP_GPU_STREAMS", bad)
+    with pytest.raises(SweepError, match="WARPMILL_SWEEP_GPU_STREAMS.*1 to 64"):
+        run_sweep([scene("2d", **SHORT)], tmp_path / "sweep", workers=1, progress=False)
+    assert not (tmp_path / "sweep").exists()

@@ -27,6 +27,8 @@ outdir); error (the last error of a failed run, one line)."""
 FAIL_ENV = "WARPMILL_SWEEP_FAIL"
 FAKE_GPUS_ENV = "WARPMILL_SWEEP_FAKE_GPUS"
 DEVICE_ENV = "WARPMILL_DEVICE"
+STREAMS_ENV = "WARPMILL_SWEEP_GPU_STREAMS"
+"""Batches a CUDA sweep on one GPU runs side by side, 1 to 64 (overrides ``execute.STREAMS_PER_GPU``)."""
 
 
 class SweepError(RuntimeError):

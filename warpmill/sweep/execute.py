@@ -15,7 +15,7 @@ import numpy as np
 from ..plan import batch_key, end_step
 from ..scene import SceneError
 from ..scene_rules import get_field, parse_value
-from .common import FAIL_ENV, SMALL_MILL_BALLS, SweepError
+from .common import FAIL_ENV, SMALL_MILL_BALLS, STREAMS_ENV, SweepError
 from .files import SweepResult, _base_row, _file_state, _fill_result, _lock, prepare, write_index
 from .grid import _grid_keys, _rule
 from .worker import _error_text, local_gpu_count, run_batch
@@ -31,6 +31,20 @@ STREAMS_PER_GPU = 1
 """A CUDA sweep on one GPU runs up to this many batches side by side, each on its own
 stream (``warpmill.streams``): one study batch leaves most of the card idle.  1 (one batch
 after another) until tests/test_cuda.py's side-by-side sweep has passed on a GPU; then 6."""
+
+
+def streams_per_gpu() -> int:
+    """``STREAMS_PER_GPU``, or the WARPMILL_SWEEP_GPU_STREAMS environment variable (1 to 64)."""
+    raw = os.environ.get(STREAMS_ENV)
+    if raw is None:
+        return STREAMS_PER_GPU
+    try:
+        n = int(raw)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 64:
+        raise SweepError(f"{STREAMS_ENV}={raw!r}: must be an integer from 1 to 64 (batches side by side on one GPU)")
+    return n
 
 
 def run_cost(it) -> int:
@@ -133,6 +147,7 @@ def run_sweep(scenes, outdir, scheduler=None, workers=None, batch=16, retries=2,
         raise SceneError(f"batch = {batch!r}: must be an integer >= 1")
     if retries < 0:
         raise SceneError(f"retries = {retries!r}: must be an integer >= 0")
+    streams_per_gpu()  # a bad WARPMILL_SWEEP_GPU_STREAMS stops the sweep before it writes anything
     if workers is not None and int(workers) < 1:
         raise SceneError(f"workers = {workers!r}: must be an integer >= 1")
     outdir = os.fspath(outdir)
@@ -241,7 +256,7 @@ def _execute(pending, scheduler, workers, batch, retries, progress, n_gpus, fake
     try:
         if scheduler is None and n_local == 1:
             queue = plan_batches(pending, batch, 1)
-            side = min(STREAMS_PER_GPU, len(queue)) if (cuda and not fake) else 1
+            side = min(streams_per_gpu(), len(queue)) if (cuda and not fake) else 1
             if side > 1:  # batches side by side on the GPU, one stream each (warpmill.streams)
                 from ..streams import run_side_by_side
 
