@@ -12,7 +12,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 V=${WARP_VERSION:-1.20.1}
-for d in .whl .gpu1 .gpu2 .gpu3 .gpu4; do grep -qx "/$d/" .git/info/exclude || echo "/$d/" >> .git/info/exclude; done
+for d in .whl '.gpu[0-9]'; do grep -qxF "/$d/" .git/info/exclude || echo "/$d/" >> .git/info/exclude; done
 mkdir -p .whl
 python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
   --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 \

@@ -290,8 +290,8 @@ def make_all_pairs_kernel(feat: Features):
                     arm_j = n * (model.radius[j] - half * overlap)
                     v_rel = v_in[i] + wp.cross(w_in[i], arm_i) - (v_in[j] + wp.cross(w_in[j], arm_j))
                     m_eff = model.mass[i] * model.mass[j] / (model.mass[i] + model.mass[j])
-                    out = contact_law(n, overlap, v_rel, vec3(zero, zero, zero), m_eff, mat.k_n, mat.k_s, mat.damp_n, mat.damp_t,
-                                      mat.mu, mat.clip, model.dt)
+                    out = contact_law(n, overlap, v_rel, vec3(zero, zero, zero), m_eff, mat.k_n, mat.k_s,
+                                      mat.damp_n, mat.damp_t, mat.mu, mat.clip, model.dt)
                     force = force + out.force
                     torque = torque + wp.cross(arm_i, out.force)
         f_out[i] = force

@@ -155,10 +155,7 @@ def device_model(T: Types, m, omega, theta0, float_t, vec3, device):
     d.world_inner_r = arr(m.world_inner_r, float_t)
     d.world_length = arr(m.world_length, float_t)
     mats = np.zeros(len(m.mat), dtype=T.Material.numpy_dtype())
-    for k, name in enumerate(("k_n", "k_s", None, "mu", "clip")):  # the columns of Model.mat
-        if name is not None:
-            mats[name] = m.mat[:, k]
-    zeta = m.mat[:, 2]
+    mats["k_n"], mats["k_s"], zeta, mats["mu"], mats["clip"] = m.mat.T  # the columns of Model.mat
     mats["damp_n"] = 2.0 * zeta * np.sqrt(m.mat[:, 0])
     mats["damp_t"] = 2.0 * zeta * np.sqrt(m.mat[:, 1])
     d.material = wp.array(mats, dtype=T.Material, device=device)

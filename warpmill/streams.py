@@ -104,16 +104,14 @@ class StreamShare:
         with self._cond:
             self._waiting += 1
             self.n_waits += 1
-        self.lock.release()
-        try:
-            if event is not None:
-                wp.synchronize_event(event)
-        finally:
-            with self._cond:  # no longer waiting before asking for the lock: a capture may hold it
-                self._waiting -= 1
-                self._cond.notify_all()
-            self.lock.acquire()
-            self._enter(stream)
+        with self.released(stream):
+            try:
+                if event is not None:
+                    wp.synchronize_event(event)
+            finally:
+                with self._cond:  # no longer waiting before asking for the lock: a capture may hold it
+                    self._waiting -= 1
+                    self._cond.notify_all()
 
     @contextmanager
     def released(self, stream):
