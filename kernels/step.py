@@ -19,6 +19,7 @@ from .contacts import PAIR_BALL_BALL, PAIR_BALL_LINER, make_contact_funcs
 from .features import Features
 from .integrate import make_integrator
 from .types import make_types
+from .walls import make_liner_rotation
 
 
 @functools.cache
@@ -34,6 +35,7 @@ def make_step_funcs(feat: Features):
     vec3 = feat.vec3
     integrate, predict = make_integrator(feat)
     f = make_contact_funcs(feat)
+    liner_rotation, _set_rotation = make_liner_rotation(feat)
 
     T = make_types(feat)
 
@@ -60,13 +62,8 @@ def make_step_funcs(feat: Features):
         ri = model.radius[i]
         mi = model.mass[i]
         period = model.world_length[w]
-        omega64 = model.world_omega[w]
-        theta64 = model.world_theta0[w] + omega64 * wp.float64(dt) * wp.float64(step_index)
-        two_pi = wp.float64(6.283185307179586)
-        theta64 = theta64 - two_pi * wp.floor(theta64 / two_pi)
-        theta = float_t(theta64)
         t_now = wp.float64(dt) * wp.float64(step_index)
-        omega = float_t(omega64)
+        omega = float_t(model.world_omega[w])
 
         # contact velocities: the integrator's prediction, written by the last step
         vc = state_in.vc[i]
@@ -89,7 +86,7 @@ def make_step_funcs(feat: Features):
             acc = f.ball_ball(i, w, xi, vc, wc, ri, mi, period, model.material[w * 2 + PAIR_BALL_BALL], model,
                               state_in, nlist, acc_out, flag_slot, t_now, acc)
         if wp.static(feat.shell or feat.segments or feat.endwalls):
-            acc = f.ball_liner(i, w, xi, vc, wc, ri, mi, theta, omega, model.material[w * 2 + PAIR_BALL_LINER], model,
+            acc = f.ball_liner(i, w, xi, vc, wc, ri, mi, state_in.liner_cs[w], omega, model.material[w * 2 + PAIR_BALL_LINER], model,
                                walls, acc_out, flag_slot, t_now, acc)
 
         x_new, v_new, w_new = integrate(xi, vi, wi, acc.force, acc.torque, model.inv_mass[i],
@@ -104,6 +101,9 @@ def make_step_funcs(feat: Features):
         acc_out.elastic[i] = acc.energy
         if i == 0:  # the step clock (ball 0 is always stepped)
             state_out.clock[0] = step_index + 1
+        if wp.static(feat.segments):
+            if i == 0 or model.ball_world[i - 1] != w:  # the world's first ball: its liner at the next step
+                state_out.liner_cs[w] = liner_rotation(model, w, step_index + 1)
         acc_out.torque[i] = acc_out.torque[i] + wp.float64(acc.liner_torque) * wp.float64(dt)
         acc_out.diss_n[i] = acc_out.diss_n[i] + wp.float64(acc.diss_n)
         acc_out.diss_t[i] = acc_out.diss_t[i] + wp.float64(acc.diss_t)

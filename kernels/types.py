@@ -128,6 +128,10 @@ def make_types(feat: Features) -> Types:
         """The step index of this state, (1,): a step reads it from its state_in and writes
         it + 1 into its state_out (ball 0 does), so a recorded graph of steps needs no
         launch to advance it."""
+        liner_cs: wp.array(dtype=vec3)
+        """(cos, sin, 0) of each world's liner angle at this state's step, (w,): written for
+        the next step by the world's first ball (``kernels/walls.py`` liner_rotation), so the
+        balls near the liner share one cosine and sine a step instead of each computing them."""
 
     @wp.struct
     class NeighborList:

@@ -38,12 +38,59 @@ from .types import make_types
 
 
 @functools.cache
+def make_liner_rotation(feat: Features):
+    """(liner_rotation, set_rotation): the cosine and sine of a world's liner angle at a step,
+    and the kernel that writes them into a State (``State.liner_cs``) for its step."""
+    float_t = feat.float_t
+    vec3 = feat.vec3
+    T = make_types(feat)
+
+    @wp.func
+    def liner_rotation(model: T.Model, w: int, step_index: int) -> vec3:
+        """(cos theta, sin theta, 0) of world w's liner angle theta = theta0 + omega dt step,
+        summed in float64 and wrapped into [0, 2 pi) before the cast to the scene's type."""
+        omega64 = model.world_omega[w]
+        theta64 = model.world_theta0[w] + omega64 * wp.float64(model.dt) * wp.float64(step_index)
+        two_pi = wp.float64(6.283185307179586)
+        theta = float_t(theta64 - two_pi * wp.floor(theta64 / two_pi))
+        return vec3(wp.cos(theta), wp.sin(theta), float_t(0.0))
+
+    @wp.kernel(module="unique")
+    def set_rotation(model: T.Model, state: T.State):
+        w = wp.tid()
+        state.liner_cs[w] = liner_rotation(model, w, state.clock[0])
+
+    return liner_rotation, set_rotation
+
+
+@functools.cache
 def make_ball_liner(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
     Accum, _new_accum, add, _min_image, contact_law = make_common(feat)
     ev_f = make_event_funcs()
+
+    @wp.func
+    def sector_of(px: float_t, py: float_t, n_sec: int) -> int:
+        """The sector of a centre (px, py) in the liner frame, from its pseudo-angle in [0, 4)
+        (``warpmill.model.sector_of``, which the sectors were built for)."""
+        zero = float_t(0.0)
+        ax = wp.abs(px)
+        ay = wp.abs(py)
+        t = zero
+        if ax + ay > zero:
+            t = ay / (ax + ay)
+        p = t
+        if py >= zero:
+            if px < zero:
+                p = float_t(2.0) - t
+        else:
+            if px < zero:
+                p = float_t(2.0) + t
+            else:
+                p = float_t(4.0) - t
+        return wp.clamp(int(p * (float_t(n_sec) * float_t(0.25))), 0, n_sec - 1)
 
     @wp.func
     def seg_param(px: float_t, py: float_t, a: vec3, b: vec3) -> float_t:
@@ -159,7 +206,7 @@ def make_ball_liner(feat: Features):
         wi: vec3,
         ri: float_t,
         mi: float_t,
-        theta: float_t,
+        cs: vec3,
         omega: float_t,
         mat: T.Material,
         model: T.Model,
@@ -169,7 +216,8 @@ def make_ball_liner(feat: Features):
         t_now: wp.float64,
         acc: Accum,
     ) -> Accum:
-        """Ball i's contacts with its world's liner at angle ``theta``, turning at ``omega``.
+        """Ball i's contacts with its world's liner at angle theta (``cs`` = (cos theta,
+        sin theta, 0), ``State.liner_cs``), turning at ``omega``.
 
         The candidate elements (shell, end walls, the faces and corners of the ball's sector)
         are visited in one loop with one call of ``liner_contact``, in the order of their ids:
@@ -199,18 +247,16 @@ def make_ball_liner(feat: Features):
         n_seg_all = int(0)
         if wp.static(feat.segments):
             if rho > model.world_inner_r[w] - ri:
-                c = wp.cos(theta)
-                s = wp.sin(theta)
+                c = cs[0]
+                s = cs[1]
                 # ball centre in the liner frame: rotate by -theta
                 px = c * xi[0] + s * xi[1]
                 py = -s * xi[0] + c * xi[1]
                 s0 = model.seg_start[w]
                 s1 = model.seg_start[w + 1]
-                # only the faces and corners listed in the ball centre's angular sector
-                pi = float_t(3.141592653589793)
+                # only the faces and corners listed in the ball centre's sector
                 n_sec = model.sectors
-                sec = int((wp.atan2(py, px) + pi) * (float_t(n_sec) / (float_t(2.0) * pi)))
-                sec = w * n_sec + wp.clamp(sec, 0, n_sec - 1)
+                sec = w * n_sec + sector_of(px, py, n_sec)
                 seg_first = model.sec_seg_start[sec]
                 n_seg = model.sec_seg_start[sec + 1] - seg_first
                 pt_first = model.sec_pt_start[sec]

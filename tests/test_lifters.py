@@ -320,3 +320,32 @@ def test_one_event_per_touch_near_a_corner(profile):
             continue
         assert ev["e_imp"][0] == pytest.approx(0.5 * m * speed**2, rel=1e-3), label
     assert not bad, "one touch, more than one event:\n" + "\n".join(bad)
+
+
+def test_state_carries_the_liner_rotation_of_its_step():
+    """The step kernel reads each world's (cos, sin) of the liner angle from the State (written
+    for the next step by the world's first ball): after steps, a set speed and a set angle it
+    is the cosine and sine of the angle the host keeps (``liner_angle``), world by world."""
+    from warpmill.engine import Simulation
+
+    scenes = [scene("2d", **{"mill.speed_percent_critical": f, "media.diameter": 0.03}) for f in (50, 90)]
+    sim = Simulation(scenes, overlaps="allow")
+
+    def check():
+        cs = sim.state.liner_cs.numpy()
+        theta = sim.liner_angle()
+        np.testing.assert_allclose(cs[:, 0], np.cos(theta), rtol=0, atol=2e-6)
+        np.testing.assert_allclose(cs[:, 1], np.sin(theta), rtol=0, atol=2e-6)
+
+    check()
+    sim.set_omega([s.omega() for s in scenes])
+    sim.step(7)
+    assert abs(sim.liner_angle()[1]) > 7 * 1e-5  # each step turns the liner by more than the tolerance
+    check()
+    sim.set_liner_angle([1.0, -2.5])
+    check()
+    sim.step(3001)
+    check()
+    sim.set_omega([-3.0, 11.0])
+    sim.step(5)
+    check()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from helpers import box_polyline, scene
-from warpmill.model import LINER_SECTORS, build_model
+from warpmill.model import LINER_SECTORS, build_model, sector_of
 
 
 def _dist_to_segment(c, a, b):
@@ -34,7 +34,7 @@ def test_every_face_and_corner_within_reach_is_in_the_sector(name, s):
     rho = rng.uniform(0.0, m.world_inner_r[0] + 2 * r if m.world_shell_r[0] else 0.25, n)
     phi = rng.uniform(-math.pi, math.pi, n)
     c = np.stack([rho * np.cos(phi), rho * np.sin(phi)], 1)
-    sec = np.clip(((phi + math.pi) * LINER_SECTORS / (2 * math.pi)).astype(int), 0, LINER_SECTORS - 1)
+    sec = sector_of(c[:, 0], c[:, 1])
     seg_a, seg_b, pts = m.seg_a[:, :2], m.seg_b[:, :2], m.pts[:, :2]
     listed_s = [set(m.sec_seg[m.sec_seg_start[q]:m.sec_seg_start[q + 1]].tolist()) for q in range(LINER_SECTORS)]
     listed_p = [set(m.sec_pt[m.sec_pt_start[q]:m.sec_pt_start[q + 1]].tolist()) for q in range(LINER_SECTORS)]

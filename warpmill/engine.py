@@ -25,6 +25,7 @@ from warpmill.kernels.step import make_step_kernel
 from warpmill.kernels import two_threads
 from warpmill.kernels.two_threads import BARRIER_ERROR, STEPS_PER_LAUNCH, make_thread_step_kernel
 from warpmill.kernels.types import make_types
+from warpmill.kernels.walls import make_liner_rotation
 
 from . import state as st
 from . import streams
@@ -159,9 +160,9 @@ class Simulation(ReadOut, FlagLooks):
         x0 = m.x0 if positions is None else np.asarray(positions, float).reshape(-1, 3)
         v0 = np.zeros((n, 3)) if velocities is None else np.asarray(velocities, float).reshape(-1, 3)
         w0 = np.zeros((n, 3)) if spins is None else np.asarray(spins, float).reshape(-1, 3)
-        self.state = st.new_state(T, v3, x0, v0, w0, dev)
+        self.state = st.new_state(T, v3, x0, v0, w0, m.n_worlds, dev)
         """The balls now (``kernels/types.py`` State)."""
-        self.state_next = st.new_state(T, v3, x0, v0, w0, dev)
+        self.state_next = st.new_state(T, v3, x0, v0, w0, m.n_worlds, dev)
         """The State the next step writes (then the two swap)."""
         if int(liner_slots) < 1:
             raise ValueError(f"liner_slots = {liner_slots}: must be >= 1")
@@ -198,6 +199,8 @@ class Simulation(ReadOut, FlagLooks):
         self.steps_per_launch = STEPS_PER_LAUNCH if self.k_thread is not None else 1
         """Most steps one launch makes (two threads on a half list; the event buffer holds them)."""
         self.barrier = wp.zeros(3, dtype=wp.int32, device="cpu")
+        self.k_rotation = make_liner_rotation(self.features)[1]
+        self.rotate_liners()
         self._barrier_np = self.barrier.numpy()
         self._done = wp.zeros(2, dtype=wp.int32, device="cpu")
         self._done_np = self._done.numpy()
@@ -275,6 +278,7 @@ class Simulation(ReadOut, FlagLooks):
         self.state.clock.zero_()  # the step index lives in the State (kernels/types.py)
         self.theta0_np = theta0
         self.dmodel.world_theta0.assign(theta0)
+        self.rotate_liners()
         return steps
 
     @property
@@ -535,12 +539,20 @@ class Simulation(ReadOut, FlagLooks):
         if self.lazy_flags:
             self._set_check_interval()
         self.dmodel.world_theta0.assign(self.theta0_np)
+        self.rotate_liners()
 
     def set_liner_angle(self, theta: np.ndarray | float):
         """Put the liner at angle ``theta`` [rad] per world now (e.g. to resume a saved charge)."""
         theta = np.broadcast_to(np.asarray(theta, dtype=np.float64), self.omega_np.shape)
         self.theta0_np = theta - self.omega_np * self.dt * self.step_index
         self.dmodel.world_theta0.assign(self.theta0_np)
+        self.rotate_liners()
+
+    def rotate_liners(self):
+        """Write the cosine and sine of each world's liner angle at the current step into the
+        State (``State.liner_cs``; each step then writes the next step's): after any change of
+        the liner's angle or speed from the host."""
+        wp.launch(self.k_rotation, dim=self.model.n_worlds, device=self.device, inputs=[self.dmodel, self.state])
 
     def liner_angle(self) -> np.ndarray:
         """Liner angle about +z [rad] per world at the current step."""

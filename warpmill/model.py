@@ -155,6 +155,29 @@ LINER_SECTORS = 64
 corners listed in its own sector (with 12 lifters, 1-2 of each instead of all ~40 and ~24)."""
 
 
+def pseudo_angle(x, y):
+    """A monotone stand-in for the angle of (x, y) from +x, counter-clockwise, in [0, 4): 1 at
+    +y, 2 at -x, 3 at -y; t = |y| / (|x| + |y|) within each quadrant.  One division instead of
+    an arctangent: the kernel (``kernels/walls.py`` sector_of) finds a ball's sector with it."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    den = np.abs(x) + np.abs(y)
+    t = np.divide(np.abs(y), den, out=np.zeros_like(den), where=den > 0)
+    return np.where(y >= 0, np.where(x >= 0, t, 2.0 - t), np.where(x < 0, 2.0 + t, 4.0 - t))
+
+
+def sector_of(x, y, n: int = LINER_SECTORS):
+    """The sector (0 .. n - 1) of a ball centre (x, y) in the liner frame: sector k holds the
+    pseudo-angles [4 k / n, 4 (k + 1) / n)."""
+    return np.clip((pseudo_angle(x, y) * (n / 4.0)).astype(int), 0, n - 1)
+
+
+def _unwrapped_pseudo_angle(a: float) -> float:
+    """The pseudo-angle of the direction at angle ``a`` [rad], plus 4 per turn: monotone in a."""
+    turns = math.floor(a / (2 * math.pi))
+    r = a - 2 * math.pi * turns
+    return 4.0 * turns + float(pseudo_angle(math.cos(r), math.sin(r)))
+
+
 def _angle_span(a, b):
     """Angular interval [lo, hi] (lo <= hi, hi - lo < pi) of segment a-b seen from the axis."""
     ta = math.atan2(a[1], a[0])
@@ -172,13 +195,14 @@ def _segment_distance(a, b):
 
 
 def liner_sectors(items, reach: float, n: int = LINER_SECTORS):
-    """For each of ``n`` equal angular sectors of the liner frame, the indices of ``items``
-    (segments (a, b) or points p, 2D, with their global index) that a ball centre in the sector
-    may touch: an item within ``reach`` (the largest radius) of a centre lies within
-    asin(reach / rho_min) of it in angle, rho_min the item's distance from the axis, so each
-    item is listed in every sector its angular span widened by that much meets.  Returns a list
-    of n ascending index lists."""
-    w = 2 * math.pi / n
+    """For each of the ``n`` sectors of the liner frame (``sector_of``: equal spans of the
+    pseudo-angle), the indices of ``items`` (segments (a, b) or points p, 2D, with their global
+    index) that a ball centre in the sector may touch: an item within ``reach`` (the largest
+    radius) of a centre lies within asin(reach / rho_min) of it in angle, rho_min the item's
+    distance from the axis, so each item is listed in every sector its angular span widened by
+    that much (and 1e-6 rad for the kernel's rounding) meets; the pseudo-angle is monotone in
+    the angle, so that span maps onto a run of sectors.  Returns a list of n ascending index
+    lists."""
     out = [set() for _ in range(n)]
     for k, item in items:
         if len(item) == 2 and np.ndim(item[0]) == 1:  # a segment
@@ -187,12 +211,13 @@ def liner_sectors(items, reach: float, n: int = LINER_SECTORS):
         else:
             lo = hi = math.atan2(item[1], item[0])
             rho = math.hypot(item[0], item[1])
-        delta = math.pi if rho <= reach else math.asin(reach / rho) + 1e-9
+        delta = math.pi if rho <= reach else math.asin(reach / rho) + 1e-6
         lo, hi = lo - delta, hi + delta
-        if hi - lo >= 2 * math.pi - w:
+        if hi - lo >= 2 * math.pi:
             sec = range(n)
         else:
-            sec = range(int(math.floor((lo + math.pi) / w)), int(math.floor((hi + math.pi) / w)) + 1)
+            sec = range(int(math.floor(_unwrapped_pseudo_angle(lo) * n / 4.0)),
+                        int(math.floor(_unwrapped_pseudo_angle(hi) * n / 4.0)) + 1)
         for s in sec:
             out[s % n].add(k)
     return [sorted(x) for x in out]

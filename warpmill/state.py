@@ -41,7 +41,7 @@ def _padded(a: wp.array, cols: int, fill, dtype):
     return wp.array(pad, dtype=dtype, device=a.device)
 
 
-def new_state(T: Types, vec3, x, v, w, device):
+def new_state(T: Types, vec3, x, v, w, n_worlds: int, device):
     s = T.State()
     n = len(x)
     s.x = wp.array(np.ascontiguousarray(x), dtype=vec3, device=device)
@@ -52,6 +52,7 @@ def new_state(T: Types, vec3, x, v, w, device):
     s.vc = wp.clone(s.v)  # no force yet: the contact velocity is the velocity
     s.wc = wp.clone(s.w)
     s.clock = wp.zeros(1, dtype=wp.int32, device=device)
+    s.liner_cs = wp.zeros(n_worlds, dtype=vec3, device=device)  # set by Simulation.rotate_liners
     return s
 
 
