@@ -82,12 +82,13 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=15, help="timed windows a process (the fastest counts)")
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as d:
-        sites = {rev: package_of(rev, Path(d)) for rev in (a.rev_a, a.rev_b)}
+        # one folder per side, so that A = B (the noise of the method) works too
+        sites = {side: package_of(rev, Path(d) / side) for side, rev in (("a", a.rev_a), ("b", a.rev_b))}
         ratios, rows = [], []
         for k in range(a.rounds):
-            order = (a.rev_a, a.rev_b) if k % 2 == 0 else (a.rev_b, a.rev_a)
-            t = {rev: time_once(sites[rev], a.case, a.steps, a.repeats) for rev in order}
-            ta, tb = t[a.rev_a]["ns_per_ball_step"], t[a.rev_b]["ns_per_ball_step"]
+            order = ("a", "b") if k % 2 == 0 else ("b", "a")
+            t = {side: time_once(sites[side], a.case, a.steps, a.repeats) for side in order}
+            ta, tb = t["a"]["ns_per_ball_step"], t["b"]["ns_per_ball_step"]
             ratios.append(tb / ta)
             rows.append({"round": k, "a_ns": ta, "b_ns": tb, "b_over_a": tb / ta})
             print(f"round {k}: A {ta:7.1f}  B {tb:7.1f} ns/ball-step  B/A {tb / ta:.3f}", flush=True)
