@@ -34,7 +34,7 @@ def make_pair_funcs(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    _Accum, _new_accum, _add, min_image, contact_law = make_common(feat)
+    _Accum, _new_accum, _add, min_image, contact_law, spin_cross, _moment = make_common(feat)
     ev_f = make_event_funcs()
 
     @wp.func
@@ -63,7 +63,7 @@ def make_pair_funcs(feat: Features):
         overlap = rsum - dist
         arm_i = -n * (ri - half * overlap)
         arm_j = n * (rj - half * overlap)
-        v_rel = vi + wp.cross(wi, arm_i) - (vj + wp.cross(wj, arm_j))
+        v_rel = vi + spin_cross(wi, arm_i) - (vj + spin_cross(wj, arm_j))
         m_eff = mi * mj / (mi + mj)
         out = contact_law(n, overlap, v_rel, hist, m_eff, mat.k_n, mat.k_s, mat.damp_n, mat.damp_t, mat.mu,
                           mat.clip, dt)
@@ -121,7 +121,7 @@ def make_ball_ball(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    Accum, _new_accum, add, _min_image, _law = make_common(feat)
+    Accum, _new_accum, add, _min_image, _law = make_common(feat)[:5]
     pair_law, pair_touched, pair_apart, separation = make_pair_funcs(feat)
 
     @wp.func
@@ -181,6 +181,7 @@ def make_pair_pass(feat: Features):
     vec3 = feat.vec3
     T = make_types(feat)
     pair_law, pair_touched, pair_apart, separation = make_pair_funcs(feat)
+    moment = make_common(feat)[6]
 
     @wp.func
     def pair_ball(
@@ -219,10 +220,10 @@ def make_pair_pass(feat: Features):
                                                         state_in.wc[j], model.mass[j], nlist.hist[i, k], mat, dt)
                 e = vec3(half * out.diss_n, half * out.diss_t, half * out.energy)
                 f_i = f_i + out.force
-                t_i = t_i + wp.cross(arm_i, out.force)
+                t_i = t_i + moment(arm_i, out.force)
                 e_i = e_i + e
                 sums.force[part, j] = sums.force[part, j] - out.force
-                sums.torque[part, j] = sums.torque[part, j] + wp.cross(arm_j, -out.force)
+                sums.torque[part, j] = sums.torque[part, j] + moment(arm_j, -out.force)
                 sums.energy[part, j] = sums.energy[part, j] + e
                 pair_touched(i, j, k, nlist, out.hist, out.diss_n, out.diss_t, half * m_eff * vn * vn, t_now)
             else:
@@ -258,7 +259,7 @@ def make_all_pairs_kernel(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    _Accum, _new_accum, _add, min_image, contact_law = make_common(feat)
+    _Accum, _new_accum, _add, min_image, contact_law = make_common(feat)[:5]
 
     @wp.kernel(module="unique")
     def all_pairs_forces(

@@ -39,7 +39,7 @@ class ContactFuncs(NamedTuple):
 
 @functools.cache
 def make_common(feat: Features):
-    """(Accum, new_accum, add, min_image, contact_law) for the scene's features."""
+    """(Accum, new_accum, add, min_image, contact_law, spin_cross, moment) for the scene's features."""
     float_t = feat.float_t
     vec3 = feat.vec3
     ContactOut, contact_law = make_law(float_t, feat.friction, feat.clip_normal)
@@ -74,11 +74,28 @@ def make_common(feat: Features):
         return a
 
     @wp.func
+    def spin_cross(w: vec3, a: vec3) -> vec3:
+        """w x a, the velocity of a point at ``a`` from the centre of a ball spinning at w (2D:
+        w along z and a in the plane, so two products instead of six)."""
+        if wp.static(feat.dim == 2):
+            return vec3(-w[2] * a[1], w[2] * a[0], float_t(0.0))
+        return wp.cross(w, a)
+
+    @wp.func
+    def moment(a: vec3, f: vec3) -> vec3:
+        """a x f, the torque of a force f acting at ``a`` from the centre (2D: both in the
+        plane, the torque along z)."""
+        if wp.static(feat.dim == 2):
+            zero = float_t(0.0)
+            return vec3(zero, zero, a[0] * f[1] - a[1] * f[0])
+        return wp.cross(a, f)
+
+    @wp.func
     def add(acc: Accum, out: ContactOut, arm: vec3, share: float_t) -> Accum:
         """Add a contact's force (acting at ``arm`` from the centre) and ``share`` of its
         energies (1 for a wall, 1/2 for each side of a ball-ball pair)."""
         acc.force = acc.force + out.force
-        acc.torque = acc.torque + wp.cross(arm, out.force)
+        acc.torque = acc.torque + moment(arm, out.force)
         acc.diss_n = acc.diss_n + share * out.diss_n
         acc.diss_t = acc.diss_t + share * out.diss_t
         acc.energy = acc.energy + share * out.energy
@@ -92,7 +109,7 @@ def make_common(feat: Features):
             return vec3(d[0], d[1], dz)
         return d
 
-    return Accum, new_accum, add, min_image, contact_law
+    return Accum, new_accum, add, min_image, contact_law, spin_cross, moment
 
 
 @functools.cache
@@ -101,6 +118,6 @@ def make_contact_funcs(feat: Features) -> ContactFuncs:
     from .ball_ball import make_ball_ball
     from .walls import make_ball_liner
 
-    Accum, new_accum, add, min_image, contact_law = make_common(feat)
+    Accum, new_accum, add, min_image, contact_law = make_common(feat)[:5]
     return ContactFuncs(Accum, new_accum, add, min_image, contact_law, make_ball_ball(feat),
                         make_ball_liner(feat))

@@ -68,7 +68,7 @@ def make_ball_liner(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    Accum, _new_accum, add, _min_image, contact_law = make_common(feat)
+    Accum, _new_accum, add, _min_image, contact_law, spin_cross, _moment = make_common(feat)
     ev_f = make_event_funcs()
 
     @wp.func
@@ -160,7 +160,7 @@ def make_ball_liner(feat: Features):
         zero = float_t(0.0)
         arm = q - xi
         v_wall = vec3(-omega * q[1], omega * q[0], zero)
-        v_rel = vi + wp.cross(wi, arm) - v_wall
+        v_rel = vi + spin_cross(wi, arm) - v_wall
         hist = vec3(zero, zero, zero)
         slot = int(-1)
         fresh = False
