@@ -69,8 +69,9 @@ def make_types(feat: Features) -> Types:
         ball_world: wp.array(dtype=int)
         """World of each ball, (n,)."""
         pair_part: wp.array(dtype=int)
-        """Part of the half list's pair sums a ball's pairs go to: the parity of its index
-        within its world, (n,) (so a world sums as it does alone, and two threads balance)."""
+        """Part of the half list's pair sums a ball's pairs go to: 0 in the first half of its
+        world's balls, 1 in the second, (n,) (a world sums as it does alone; each CPU thread
+        runs one part, a block of indices; ``warpmill.state.pair_parts``)."""
         world_omega: wp.array(dtype=wp.float64)
         """Liner angular velocity about +z [rad/s], (w,)."""
         world_theta0: wp.array(dtype=wp.float64)

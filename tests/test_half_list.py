@@ -61,17 +61,17 @@ def test_half_and_full_lists_run_alike(dim):
         np.testing.assert_allclose(ev_h[f], ev_f[f], rtol=1e-6, atol=1e-15)
 
 
-def test_pair_parts_are_the_parity_within_each_world():
-    """Part of a ball = parity of its index in its world, so a world sums its pairs as it does
-    alone; the pair pass runs part 0 then part 1; a batch of one-ball worlds has no part 1
-    (and is then never split over two threads)."""
+def test_pair_parts_are_the_halves_of_each_world():
+    """Part of a ball = which half of its world its index lies in (the first, larger half 0),
+    so a world sums its pairs as it does alone; the pair pass runs part 0 then part 1; a batch
+    of one-ball worlds has no part 1 (and is then never split over two threads)."""
     bw = np.array([0, 0, 0, 1, 1, 2, 2, 2, 2])
-    np.testing.assert_array_equal(pair_parts(bw), [0, 1, 0, 0, 1, 0, 1, 0, 1])
+    np.testing.assert_array_equal(pair_parts(bw), [0, 0, 1, 0, 1, 0, 0, 1, 1])
     order, n0 = pair_order(pair_parts(bw), 9)
-    np.testing.assert_array_equal(order, [0, 2, 3, 5, 7, 1, 4, 6, 8])
+    np.testing.assert_array_equal(order, [0, 1, 3, 5, 6, 2, 4, 7, 8])
     assert n0 == 5
     order, n0 = pair_order(pair_parts(bw), 5)  # worlds 0 and 1 active
-    np.testing.assert_array_equal(order, [0, 2, 3, 1, 4])
+    np.testing.assert_array_equal(order, [0, 1, 3, 2, 4])
     assert n0 == 3
     _, n0 = pair_order(pair_parts(np.arange(4)), 4)
     assert n0 == 4

@@ -118,13 +118,18 @@ def new_pair_sums(T: Types, vec3, n: int, half_list: bool, device):
 
 
 def pair_parts(ball_world: np.ndarray) -> np.ndarray:
-    """The pair-sum part of each ball: the parity of its index within its world (balls are
-    stored world by world)."""
+    """The pair-sum part of each ball: 0 in the first half of its world's balls (by index,
+    the larger half when the count is odd), 1 in the second (balls are stored world by world).
+    The part depends on the world alone, so a world sums its pairs as it does alone, in one
+    thread or two; and each CPU thread's share of the pairs (one part) lies in one block of
+    indices, so the sums and balls it writes are mostly its own, not every other ball's as
+    with a split by parity (less data moves between the two cores' caches each step)."""
     bw = np.asarray(ball_world)
     if not len(bw):
         return np.zeros(0, dtype=np.int32)
     first = np.searchsorted(bw, bw, side="left")
-    return ((np.arange(len(bw)) - first) % 2).astype(np.int32)
+    last = np.searchsorted(bw, bw, side="right")
+    return ((np.arange(len(bw)) - first) >= (last - first + 1) // 2).astype(np.int32)
 
 
 def pair_order(parts: np.ndarray, n_active: int) -> tuple[np.ndarray, int]:
