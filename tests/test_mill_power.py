@@ -70,5 +70,10 @@ def test_centrifuging_above_critical_power_falls(reference_run):
     rho2 = x[:, 0] ** 2 + x[:, 1] ** 2
     ball_omega = (x[:, 0] * v[:, 1] - x[:, 1] * v[:, 0]) / rho2
     assert np.mean(np.abs(ball_omega / s.omega() - 1.0) < 0.05) > 0.75  # pinned to the liner
-    assert np.mean(ball_omega) / s.omega() == pytest.approx(1.0, abs=0.05)
+    # as a whole it turns with the liner: its angular momentum about the axis is that of a rigid
+    # body turning at the mill's speed (mass-weighted; a mean of the balls' own angular speeds
+    # would weigh a loose ball near the axis by 1 / rho^2)
+    m = sim.model.mass
+    spin_ratio = np.sum(m * (x[:, 0] * v[:, 1] - x[:, 1] * v[:, 0])) / (s.omega() * np.sum(m * rho2))
+    assert spin_ratio == pytest.approx(1.0, abs=0.05)
     assert np.mean(np.sqrt(rho2) > 0.2 - 0.015 - 2.5 * 0.03) > 0.9  # on the liner: the outer two layers
