@@ -27,10 +27,12 @@ BATCHES_PER_WORKER = 3
 ball-steps, so the workers end close together (the batches go out largest first)."""
 
 
-STREAMS_PER_GPU = 1
+STREAMS_PER_GPU = 6
 """A CUDA sweep on one GPU runs up to this many batches side by side, each on its own
-stream (``warpmill.streams``): one study batch leaves most of the card idle.  1 (one batch
-after another) until tests/test_cuda.py's side-by-side sweep has passed on a GPU; then 6."""
+stream (``warpmill.streams``): one study batch leaves most of the card idle.
+tests/test_cuda.py's side-by-side sweep (six worlds in three batches, one after another and
+side by side: identical files) passed on an H200 on 2026-12-19; its speed-up on the study is
+not measured yet.  ``WARPMILL_SWEEP_GPU_STREAMS=1`` runs the batches one after another."""
 
 
 def streams_per_gpu() -> int:
