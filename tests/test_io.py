@@ -194,8 +194,17 @@ def test_sigkill_leaves_flushed_rows(tmp_path):
     _wait_for(proc, 200)
     live = read_run(path)  # a reader may open the file while the writer runs
     assert live["status"] == "running" and live["series"]["time"].shape[0] >= 190
-    with h5py.File(path, "r") as f:  # plain h5py too: the file is closed between flushes
-        assert f["series/time"].shape[0] >= 190
+    # plain h5py too: the file is closed between flushes (an open that meets a flush finds it
+    # locked and tries again; the writer holds it for milliseconds)
+    for _ in range(200):
+        try:
+            with h5py.File(path, "r") as f:
+                assert f["series/time"].shape[0] >= 190
+            break
+        except BlockingIOError:
+            time.sleep(0.01)
+    else:
+        raise AssertionError("the file stayed locked for 2 s while the writer ran")
     proc.send_signal(signal.SIGKILL)
     announced = max(int(x) for x in proc.stdout.read().split() or ["0"])
     proc.wait()
