@@ -199,7 +199,8 @@ class Simulation(ReadOut, FlagLooks):
         self.steps_per_launch = STEPS_PER_LAUNCH if self.k_thread is not None else 1
         """Most steps one launch makes (two threads on a half list; the event buffer holds them)."""
         self.barrier = wp.zeros(3, dtype=wp.int32, device="cpu")
-        self.k_rotation = make_liner_rotation(self.features)[1]
+        self.k_rotation = make_liner_rotation(self.features)[1] if self.features.segments else None
+        """Writes State.liner_cs, which only the lifter faces and corners read."""
         self.rotate_liners()
         self._barrier_np = self.barrier.numpy()
         self._done = wp.zeros(2, dtype=wp.int32, device="cpu")
@@ -552,7 +553,8 @@ class Simulation(ReadOut, FlagLooks):
         """Write the cosine and sine of each world's liner angle at the current step into the
         State (``State.liner_cs``; each step then writes the next step's): after any change of
         the liner's angle or speed from the host."""
-        wp.launch(self.k_rotation, dim=self.model.n_worlds, device=self.device, inputs=[self.dmodel, self.state])
+        if self.k_rotation is not None:
+            wp.launch(self.k_rotation, dim=self.model.n_worlds, device=self.device, inputs=[self.dmodel, self.state])
 
     def liner_angle(self) -> np.ndarray:
         """Liner angle about +z [rad] per world at the current step."""
