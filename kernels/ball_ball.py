@@ -34,7 +34,8 @@ def make_pair_funcs(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    _Accum, _new_accum, _add, min_image, contact_law, spin_cross, _moment = make_common(feat)
+    common = make_common(feat)
+    min_image, contact_law, spin_cross = common.min_image, common.contact_law, common.spin_cross
     ev_f = make_event_funcs()
 
     @wp.func
@@ -121,7 +122,8 @@ def make_ball_ball(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    Accum, _new_accum, add, _min_image, _law = make_common(feat)[:5]
+    common = make_common(feat)
+    Accum, add = common.Accum, common.add
     pair_law, pair_touched, pair_apart, separation = make_pair_funcs(feat)
 
     @wp.func
@@ -181,7 +183,7 @@ def make_pair_pass(feat: Features):
     vec3 = feat.vec3
     T = make_types(feat)
     pair_law, pair_touched, pair_apart, separation = make_pair_funcs(feat)
-    moment = make_common(feat)[6]
+    moment = make_common(feat).moment
 
     @wp.func
     def pair_ball(
@@ -259,7 +261,8 @@ def make_all_pairs_kernel(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    _Accum, _new_accum, _add, min_image, contact_law = make_common(feat)[:5]
+    common = make_common(feat)
+    min_image, contact_law = common.min_image, common.contact_law
 
     @wp.kernel(module="unique")
     def all_pairs_forces(

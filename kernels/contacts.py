@@ -37,9 +37,22 @@ class ContactFuncs(NamedTuple):
     ball_liner: object
 
 
+class Common(NamedTuple):
+    """What every contact builds on: the accumulator, the periodic image, the law, and the
+    spin and moment products (``make_common``)."""
+
+    Accum: type
+    new_accum: object
+    add: object
+    min_image: object
+    contact_law: object
+    spin_cross: object
+    moment: object
+
+
 @functools.cache
-def make_common(feat: Features):
-    """(Accum, new_accum, add, min_image, contact_law, spin_cross, moment) for the scene's features."""
+def make_common(feat: Features) -> Common:
+    """The ``Common`` functions for the scene's features."""
     float_t = feat.float_t
     vec3 = feat.vec3
     ContactOut, contact_law = make_law(float_t, feat.friction, feat.clip_normal)
@@ -109,7 +122,7 @@ def make_common(feat: Features):
             return vec3(d[0], d[1], dz)
         return d
 
-    return Accum, new_accum, add, min_image, contact_law, spin_cross, moment
+    return Common(Accum, new_accum, add, min_image, contact_law, spin_cross, moment)
 
 
 @functools.cache
@@ -118,6 +131,6 @@ def make_contact_funcs(feat: Features) -> ContactFuncs:
     from .ball_ball import make_ball_ball
     from .walls import make_ball_liner
 
-    Accum, new_accum, add, min_image, contact_law = make_common(feat)[:5]
-    return ContactFuncs(Accum, new_accum, add, min_image, contact_law, make_ball_ball(feat),
+    c = make_common(feat)
+    return ContactFuncs(c.Accum, c.new_accum, c.add, c.min_image, c.contact_law, make_ball_ball(feat),
                         make_ball_liner(feat))

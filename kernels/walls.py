@@ -68,7 +68,8 @@ def make_ball_liner(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    Accum, _new_accum, add, _min_image, contact_law, spin_cross, _moment = make_common(feat)
+    common = make_common(feat)
+    Accum, add, contact_law, spin_cross = common.Accum, common.add, common.contact_law, common.spin_cross
     ev_f = make_event_funcs()
 
     @wp.func
