@@ -151,24 +151,30 @@ def make_thread_step_kernel(feat: Features):
         stop after a step that set a rebuild or slot-overflow flag (both read the flags
         after the meeting, before either can set one again: the flags are set only in the
         balls' step, after the next meeting), so the host acts on them as it would after
-        every step.  Writes the steps made into done[me] and adds the cycles its balls' steps
-        took (the waits left out) to work[me]: the threads leave the launch together, so its
-        wall time cannot tell which share is the larger."""
+        every step.  Writes the steps made into done[me] and adds what its balls' steps took (in
+        time-stamp cycles, the waits left out) to work[me]: the threads leave the launch
+        together, so its wall time cannot tell which share is the larger.  A step's cycles
+        also count the time the system took the core away (a preempted step reads
+        milliseconds where a small mill's step takes microseconds, and one such step
+        outweighed a whole rebuild interval); so the launch adds its fastest step times
+        the steps made: the few steps of one launch cost alike, and preemption only adds."""
         s = int(0)
-        busy = wp.float64(0.0)
+        least = wp.float64(1.0e300)
         while s < n_steps:
+            busy = wp.float64(0.0)
             if s % 2 == 0:
-                busy += one_step(pair_offset, pair_count, order, step_offset, step_count, me, meet, spin_limit, flags,
-                         half_skin, model, state_a, nlist, walls, acc_out, state_b, sums)
+                busy = one_step(pair_offset, pair_count, order, step_offset, step_count, me, meet, spin_limit, flags,
+                                half_skin, model, state_a, nlist, walls, acc_out, state_b, sums)
             else:
-                busy += one_step(pair_offset, pair_count, order, step_offset, step_count, me, meet, spin_limit, flags,
-                         half_skin, model, state_b, nlist, walls, acc_out, state_a, sums)
+                busy = one_step(pair_offset, pair_count, order, step_offset, step_count, me, meet, spin_limit, flags,
+                                half_skin, model, state_b, nlist, walls, acc_out, state_a, sums)
+            least = wp.min(least, busy)
             s += 1
             if s < n_steps:
                 barrier(flags, me, spin_limit)
                 if stop_on_flags != 0 and must_stop(acc_out, flags):
                     break
         done[me] = s
-        work[me] = work[me] + busy
+        work[me] = work[me] + least * wp.float64(s)
 
     return thread_step
