@@ -61,18 +61,36 @@ def test_overlay_is_the_analysis_of_its_window(short_run_file):
     assert 90 < ov.toe_deg < 270 and (ov.shoulder_deg < 120 or ov.shoulder_deg > 330)  # charge on the rising side
 
 
+def overlay_footprint(frame, renderer, grow=3):
+    """Pixels the toe / shoulder / repose overlay draws over (where the picture differs from the
+    same frame drawn without overlays), grown by ``grow`` pixels for the video's colour blur."""
+    plain = Renderer(renderer.info, renderer.layout.width, renderer.layout.height, colouring=renderer.colouring, pdp=renderer.pdp,
+                     overlays=False).render(frame)
+    m = np.any(renderer.render(frame) != plain, axis=-1)
+    out = m.copy()
+    for dy in range(-grow, grow + 1):
+        for dx in range(-grow, grow + 1):
+            out |= np.roll(np.roll(m, dy, 0), dx, 1)
+    return out
+
+
 def check_picture(img, frame, renderer, colouring="speed"):
-    """The balls' centre pixels show their colours and the lifters' centroids show the liner."""
+    """The centre pixels of the balls the overlay does not cover show their colours, and the
+    lifters' centroids show the liner; returns the shares of each that do and the share of the
+    balls left uncovered by the overlay."""
     cols = style.ball_colours(frame, colouring)
     px = np.floor(renderer.to_px(frame.positions[:, :2])).astype(int)
     inside = (px[:, 0] >= 0) & (px[:, 0] < img.shape[1]) & (px[:, 1] >= 0) & (px[:, 1] < img.shape[0])
     assert inside.all()
+    cover = overlay_footprint(frame, renderer)
+    free = ~cover[px[:, 1], px[:, 0]]
     got = img[px[:, 1], px[:, 0]]
-    balls_ok = near(got, cols, 60).mean()
+    balls_ok = near(got[free], cols[free], 60).mean()
     lifters = np.array([p.mean(axis=0) for p in frame.liner_polygons])
     q = np.floor(renderer.to_px(lifters)).astype(int)
+    q = q[~cover[q[:, 1], q[:, 0]]]
     lifters_ok = near(img[q[:, 1], q[:, 0]], style.LINER, 30).mean()
-    return balls_ok, lifters_ok
+    return balls_ok, lifters_ok, free.mean()
 
 
 def test_rendered_frame_shows_balls_and_lifters(short_run_file):
@@ -81,8 +99,8 @@ def test_rendered_frame_shows_balls_and_lifters(short_run_file):
     r = Renderer(src.info, 640, 360, pdp=True)
     img = r.render(f)
     assert img.shape == (360, 640, 3) and img.dtype == np.uint8
-    balls_ok, lifters_ok = check_picture(img, f, r)
-    assert balls_ok >= 0.9 and lifters_ok >= 0.8, (balls_ok, lifters_ok)
+    balls_ok, lifters_ok, free = check_picture(img, f, r)
+    assert balls_ok == 1.0 and lifters_ok >= 0.8 and free >= 0.5, (balls_ok, lifters_ok, free)
     # away from every ball, the inside of the mill is the background colour
     far = np.array([0.0, 0.0])
     while np.min(np.linalg.norm(f.positions[:, :2] - far, axis=1)) < 2 * f.radii.max():
@@ -105,8 +123,8 @@ def test_mp4_frame_count_size_rate_and_content(short_run_file, tmp_path):
         img = frames[k]
         assert img.std() > 20  # not blank
         f = src.frame(int(res["indices"][k]))
-        balls_ok, lifters_ok = check_picture(img, f, r)
-        assert balls_ok >= 0.9 and lifters_ok >= 0.8, (k, balls_ok, lifters_ok)
+        balls_ok, lifters_ok, free = check_picture(img, f, r)
+        assert balls_ok == 1.0 and lifters_ok >= 0.8 and free >= 0.5, (k, balls_ok, lifters_ok, free)
         # and the decoded picture is the rendered one, up to compression
         assert np.abs(img.astype(int) - r.render(f).astype(int)).mean() < 4.0
 
