@@ -7,7 +7,7 @@ import pytest
 
 from helpers import scene
 from warpmill.engine import Simulation
-from warpmill.state import pair_order, pair_parts
+from warpmill.state import balanced_parts, pair_order, pair_parts
 
 DIMS = ["2d", "slab", "3d"]
 F64 = {"run.precision": "float64", "run.events": True}
@@ -75,6 +75,37 @@ def test_pair_parts_are_the_halves_of_each_world():
     assert n0 == 3
     _, n0 = pair_order(pair_parts(np.arange(4)), 4)
     assert n0 == 4
+
+
+def test_balanced_parts_cut_each_world_where_its_pairs_halve():
+    """After a rebuild each world's parts are cut where its listed pairs split in two: the
+    first ball whose world's rows before it hold half the pairs or more starts part 1 (the
+    world's first ball always in part 0); a world with no pairs keeps the halves; balls past
+    the active ones keep the halves."""
+    bw = np.array([0, 0, 0, 0, 1, 1, 1, 2, 3, 3, 3, 3])
+    counts = np.array([3, 1, 1, 1, 0, 0, 0, 5, 1, 1, 1, 1])
+    # world 0: rows before = 0, 3, 4, 5 of 6; world 1: no pairs (halves of 3); world 2: one
+    # ball; world 3 retired (not active): halves of 4
+    np.testing.assert_array_equal(balanced_parts(bw, counts, 8), [0, 1, 1, 1, 0, 0, 1, 0, 0, 0, 1, 1])
+    counts[:4] = [1, 1, 1, 3]  # the pairs at the end: the cut moves up (rows before 0, 1, 2, 3 of 6)
+    np.testing.assert_array_equal(balanced_parts(bw, counts, 8)[:4], [0, 0, 0, 1])
+
+
+def test_a_settling_bed_splits_its_pairs_evenly_between_the_parts():
+    """In a settling slab (more pairs at the bottom of the bed, where the first balls lie) the
+    two parts' listed pairs after a rebuild differ by at most one row's worth, not by the
+    skew of the halves by index."""
+    s = scene("slab")
+    sim = Simulation(s, threads=1)
+    sim.step(4000)
+    sim.build_neighbors()
+    counts = sim.lists[sim.nlist].count.numpy()[: sim.n_active].astype(int)
+    parts = sim.dmodel.pair_part.numpy()[: sim.n_active]
+    p0, p1 = counts[parts == 0].sum(), counts[parts == 1].sum()
+    assert abs(p0 - p1) <= counts.max()
+    halves = pair_parts(sim.model.ball_world)[: sim.n_active]
+    h0, h1 = counts[halves == 0].sum(), counts[halves == 1].sum()
+    assert abs(h0 - h1) > counts.max()  # the halves by index were skewed (what the cut mends)
 
 
 def test_batch_of_one_ball_worlds_on_two_threads():

@@ -333,9 +333,12 @@ class Simulation(ReadOut, FlagLooks):
                         off, self.dmodel, ft(m.skin), x, old, new, self.walls.x_build])
             self.split.run(launch, kernel)
             streams.quiet(self.device)
-            max_count = int(new.count.numpy()[: self.n_active].max()) if self.n_active else 0
+            counts = new.count.numpy()
+            max_count = int(counts[: self.n_active].max()) if self.n_active else 0
             if max_count <= self.nbr_cap:
                 self.split.balance()
+                if self.half_list:
+                    self._balance_parts(counts)
                 break
             # overflow: grow both lists (the old keeps its rows), then build again
             self._grow_neighbors(max_count + 4)
@@ -345,8 +348,23 @@ class Simulation(ReadOut, FlagLooks):
     def _set_pair_order(self, n_active: int):
         """The order the pair pass runs the active balls in (part 0, then part 1) and where the
         parts meet (one CPU thread each)."""
-        order, self.pair_at = st.pair_order(st.pair_parts(self.model.ball_world), n_active)
+        self._parts_np = st.pair_parts(self.model.ball_world)
+        self.dmodel.pair_part.assign(self._parts_np)
+        order, self.pair_at = st.pair_order(self._parts_np, n_active)
         self.pair_order = wp.array(order, dtype=wp.int32, device=self.device)
+
+    def _balance_parts(self, counts: np.ndarray):
+        """Cut each world's pair sums where its listed pairs split in two (``st.balanced_parts``),
+        after a rebuild (the sums are all zero between steps).  The order array is rewritten in
+        place, so recorded launches and graphs keep it; the threads' launches see the new meeting
+        point of the parts (``_thread_launch``)."""
+        parts = st.balanced_parts(self.model.ball_world, counts, self.n_active)
+        if np.array_equal(parts, self._parts_np):
+            return
+        self._parts_np = parts
+        self.dmodel.pair_part.assign(parts)
+        order, self.pair_at = st.pair_order(parts, self.n_active)
+        self.pair_order.assign(order)
 
     def _grow_neighbors(self, cap: int):
         for lst in self.lists:
@@ -373,12 +391,12 @@ class Simulation(ReadOut, FlagLooks):
         its part of the pairs, the barrier, its range of the balls (split where the threads'
         times balance); ``stop``: end after a step that set a flag."""
         key = ("thread", id(self.state), lst, me, meet, n_steps, stop)
-        half = self.split.at
+        half = (self.split.at, self.pair_at)
         rec = self._launches.get(key)
         if rec is None or rec[1] != half:
             n, at = self.n_active, self.pair_at
             pairs = ((0, at), (at, n - at))[me] if meet else (0, 0)
-            balls = ((0, half), (half, n - half))[me] if meet else (0, 0)
+            balls = ((0, half[0]), (half[0], n - half[0]))[me] if meet else (0, 0)
             rec = self._launches[key] = (wp.launch(self.k_thread, dim=1, device=self.device, record_cmd=True, inputs=[
                 pairs[0], pairs[1], self.pair_order, balls[0], balls[1], me, meet, n_steps, stop,
                 wp.int64(two_threads.BARRIER_SPIN_LIMIT), self.barrier, self._done, self._work,
@@ -527,6 +545,8 @@ class Simulation(ReadOut, FlagLooks):
         self.n_active = n_active
         self.split.reset(n_active)
         self._set_pair_order(n_active)
+        if self.half_list:
+            self._balance_parts(self.lists[self.nlist].count.numpy())
         self._forget_launches()
 
     def set_omega(self, omega: np.ndarray | float):

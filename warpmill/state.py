@@ -132,6 +132,28 @@ def pair_parts(ball_world: np.ndarray) -> np.ndarray:
     return ((np.arange(len(bw)) - first) >= (last - first + 1) // 2).astype(np.int32)
 
 
+def balanced_parts(ball_world: np.ndarray, counts: np.ndarray, n_active: int) -> np.ndarray:
+    """The pair-sum parts with each world cut where its listed pairs (``counts``: the half
+    list's row lengths) split in two equal shares: part 1 from the first ball whose world's rows
+    before it hold half the world's pairs or more.  Worlds with no pairs keep the halves by
+    index (``pair_parts``); balls past ``n_active`` keep those too.  The cut depends on the list
+    only, so one and two threads cut alike (and sum alike); the pair pass, one part a thread,
+    then costs the two threads the same (a settling bed holds more pairs at the bottom)."""
+    parts = pair_parts(ball_world)
+    bw = np.asarray(ball_world)[:n_active]
+    if not n_active:
+        return parts
+    c = np.asarray(counts[:n_active], dtype=np.int64)
+    first = np.searchsorted(bw, bw, side="left")
+    last = np.searchsorted(bw, bw, side="right")
+    before = np.cumsum(c) - c  # pairs in the rows before each ball, over the whole batch
+    before = before - before[first]  # ... within its world
+    total = np.add.reduceat(c, np.unique(first))[np.searchsorted(np.unique(first), first)]
+    cut = (2 * before >= total) & (np.arange(n_active) > first)  # the world's first ball stays in part 0
+    parts[:n_active] = np.where(total > 0, cut, parts[:n_active]).astype(np.int32)
+    return parts
+
+
 def pair_order(parts: np.ndarray, n_active: int) -> tuple[np.ndarray, int]:
     """The active balls ordered part 0 then part 1 (each ascending), and how many are in part 0:
     the pair pass runs them in this order, one part per CPU thread."""
