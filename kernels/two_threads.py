@@ -12,6 +12,11 @@ step that asks the host for a list rebuild, so the host still acts after that ve
 and in what order the sums are added, is what the two kernels do: one and two threads agree
 bit for bit.
 
+One thread runs the same kernel alone (``meet`` = 0: all the pairs, then all the balls, no
+meetings): up to ``STEPS_PER_LAUNCH`` steps for one hand-off from Python instead of two
+launches and a look at the flags a step, still stopping after the step that set a flag, so
+the list is rebuilt after the same steps as with a launch a step.
+
 The barrier is a counter per thread: a thread increments its own and spins until the other's
 has caught up.  It spins at most ``BARRIER_SPIN_LIMIT`` pauses (seconds); past that it sets
 the error word and goes on, so a lost thread ends in an error the host raises, never a hang.
@@ -145,8 +150,8 @@ def make_thread_step_kernel(feat: Features):
     ):
         """Thread ``me`` (0 or 1, also its flag and event slot), up to ``n_steps`` steps from
         state_a (the states alternate): in each, the pairs of balls order[pair_offset :
-        pair_offset + pair_count], the barrier (``meet`` = 0 skips it: the warm-up call;
-        ``spin_limit``: BARRIER_SPIN_LIMIT), then the step of balls step_offset .. +
+        pair_offset + pair_count], the barrier (``meet`` = 0 skips the barriers: one thread
+        alone, or the warm-up call with empty ranges; ``spin_limit``: BARRIER_SPIN_LIMIT), then the step of balls step_offset .. +
         step_count.  Between two steps both threads meet again and, with ``stop_on_flags``,
         stop after a step that set a rebuild or slot-overflow flag (both read the flags
         after the meeting, before either can set one again: the flags are set only in the
@@ -171,7 +176,8 @@ def make_thread_step_kernel(feat: Features):
             least = wp.min(least, busy)
             s += 1
             if s < n_steps:
-                barrier(flags, me, spin_limit)
+                if meet != 0:
+                    barrier(flags, me, spin_limit)
                 if stop_on_flags != 0 and must_stop(acc_out, flags):
                     break
         done[me] = s

@@ -2,7 +2,7 @@
 
 A graph holds the ``check_every`` steps between two flag checks (CUDA graph on a
 GPU, Warp's CPU graph on the CPU).  The slow, obvious oracle is the same schedule
-launched step by step from Python (lazy flags, graphs off): both must give
+launched step by step from Python (lazy flags, graphs off, ``steps_per_launch=1``): both must give
 bit-identical states, accumulators and events, including across list rebuilds,
 liner-slot growth, step counts that are not a multiple of the graph, and a change
 of speed.
@@ -21,7 +21,7 @@ DIMS = ["2d", "slab", "3d"]
 def _pair(dim, **fields):
     s = scene(dim, **{"run.events": True, **fields})
     a = Simulation(s, threads=1, graphs=True)
-    b = Simulation(s, threads=1, graphs=False, lazy_flags=True)
+    b = Simulation(s, threads=1, graphs=False, lazy_flags=True, steps_per_launch=1)
     assert a.graphs and not b.graphs and a.check_every == b.check_every >= 2
     return s, a, b
 
@@ -60,7 +60,7 @@ def test_graphs_cover_chunks_that_do_not_fit_the_check_interval():
 def test_graph_survives_slot_growth():
     s = scene("2d")
     a = Simulation(s, threads=1, graphs=True, liner_slots=1)
-    b = Simulation(s, threads=1, graphs=False, lazy_flags=True, liner_slots=1)
+    b = Simulation(s, threads=1, graphs=False, lazy_flags=True, liner_slots=1, steps_per_launch=1)
     for sim in (a, b):
         sim.set_omega(s.omega())
         sim.step(6000)
@@ -68,24 +68,31 @@ def test_graph_survives_slot_growth():
     assert_same_run(a, b)
 
 
-def test_graphs_default_by_size(monkeypatch):
-    """Lazy flags by default below GRAPH_MAX_BALLS balls on the CPU, and graphs with them on
-    one thread; not at or above it; never graphs on two threads (same schedule)."""
+def test_cpu_defaults_by_size(monkeypatch):
+    """The CPU looks at the flags after every step by default (no lowered trigger), one thread
+    or two, and runs no graphs unless asked; a launch of one thread makes SMALL_MILL_STEPS
+    steps below SMALL_MILL_BALLS balls and STEPS_PER_LAUNCH at or above it (two threads:
+    STEPS_PER_LAUNCH); graphs=True brings the lazy flags with it."""
+    from warpmill.kernels.two_threads import STEPS_PER_LAUNCH
+
     s = scene("2d")
     n = Simulation(s, threads=1).model.n_balls
-    monkeypatch.setattr(warpmill.engine, "GRAPH_MAX_BALLS", n + 1)
+    monkeypatch.setattr(warpmill.engine, "SMALL_MILL_BALLS", n + 1)
     below = Simulation(s, threads=1)
-    assert below.graphs and below.lazy_flags and below.check_every > 1
-    monkeypatch.setattr(warpmill.engine, "GRAPH_MAX_BALLS", n)
+    assert not below.graphs and not below.lazy_flags and below.check_every == 1
+    assert below.steps_per_launch == warpmill.engine.SMALL_MILL_STEPS > STEPS_PER_LAUNCH
+    two = Simulation(s, threads=2)
+    assert not two.graphs and not two.lazy_flags and two.steps_per_launch == STEPS_PER_LAUNCH
+    monkeypatch.setattr(warpmill.engine, "SMALL_MILL_BALLS", n)
     at = Simulation(s, threads=1)
-    assert not at.graphs and not at.lazy_flags and at.check_every == 1
-    two = Simulation(s, threads=2)
-    assert not two.graphs and not two.lazy_flags
-    monkeypatch.setattr(warpmill.engine, "GRAPH_MAX_BALLS", n + 1)
-    two = Simulation(s, threads=2)
-    assert not two.graphs and two.lazy_flags and two.check_every == below.check_every
+    assert not at.graphs and not at.lazy_flags and at.steps_per_launch == STEPS_PER_LAUNCH
+    g = Simulation(s, threads=1, graphs=True)
+    assert g.graphs and g.lazy_flags and g.check_every > 1
     with pytest.raises(ValueError, match="lazy_flags"):
         Simulation(s, threads=1, graphs=True, lazy_flags=False)
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(ValueError, match="steps_per_launch"):
+            Simulation(s, threads=1, steps_per_launch=bad)
 
 
 def test_failed_capture_falls_back_to_plain_launches(monkeypatch):
@@ -94,7 +101,7 @@ def test_failed_capture_falls_back_to_plain_launches(monkeypatch):
     import warp as wp
 
     s = scene("2d")
-    ref = Simulation(s, threads=1, graphs=False, lazy_flags=True)
+    ref = Simulation(s, threads=1, graphs=False, lazy_flags=True, steps_per_launch=1)
 
     class NoCapture:
         def __init__(self, *a, **k):

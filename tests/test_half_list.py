@@ -166,6 +166,30 @@ def test_two_threads_several_steps_a_launch_equal_one_thread(dim):
     assert_same_run(one, two)
 
 
+@pytest.mark.parametrize("dim, lazy", [("2d", False), ("slab", False), ("2d", True)])
+def test_one_thread_several_steps_a_launch_equal_a_launch_a_step(dim, lazy):
+    """One CPU thread runs the threads' kernel alone, up to steps_per_launch steps a launch,
+    stopping after a step that asks for a rebuild or more liner slots (flags looked at after
+    every step) or at the next look (lazy flags): bit-identical (states, accumulators,
+    events, rebuilds, slot growth) to the pair pass and the step kernel launched once a step
+    from Python, with far fewer launches."""
+    from helpers import assert_same_run
+
+    s = scene(dim, **{"run.events": True, "run.precision": "float64", "mill.speed_percent_critical": 90.0})
+    solo = Simulation(s, threads=1, lazy_flags=lazy, graphs=False, liner_slots=1)
+    ref = Simulation(s, threads=1, lazy_flags=lazy, graphs=False, liner_slots=1, steps_per_launch=1)
+    assert solo.steps_per_launch > 1
+    for sim in (solo, ref):
+        sim.step(700)
+        sim.set_omega(s.omega())
+        sim.step(1301)
+    assert solo.n_rebuilds == ref.n_rebuilds > 5 and solo.n_slot_overflows == ref.n_slot_overflows
+    assert dim == "2d" or solo.n_slots > 1  # the slab's end walls overflow one slot: the launch stopped for it
+    assert ref.launch_counts["solo_step"] == 0 and ref.launch_counts["step"] == 2001
+    assert 2001 / solo.steps_per_launch < solo.launch_counts["solo_step"] < 2001 / 2
+    assert_same_run(solo, ref)
+
+
 def test_two_threads_balance_their_balls_by_the_work_inside_the_launch():
     """Both threads leave a launch together (they meet between steps), so the split of the balls
     is balanced by what each thread's balls took inside it (time-stamp cycles, the waits left

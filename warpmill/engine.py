@@ -38,12 +38,14 @@ from .readout import ReadOut
 from .scene import Scene
 
 
-GRAPH_MAX_BALLS = 1000
-"""CPU runs of fewer balls look at the flags every K steps (lazy flags) and, on one thread,
-replay those K steps as a CPU graph (launch overhead ~10 us a step from Python, ~0.3 us
-replayed); larger ones check every step from Python, where the lazy scheme's lowered
-rebuild trigger would cost more rebuilds than the launches cost (benchmarks/bench_engine.py).
-Two threads follow the same schedule as one, so their results agree bit for bit."""
+SMALL_MILL_BALLS = 1000
+"""One CPU thread on a half list makes up to ``SMALL_MILL_STEPS`` steps a launch below this many
+balls, ``STEPS_PER_LAUNCH`` (8) at or above it: a small mill's step takes microseconds, so the
+hand-off from Python is its cost, while a large mill's event buffer (sized for the steps of a
+launch) would grow for nothing."""
+SMALL_MILL_STEPS = 32
+"""Steps a launch of one CPU thread below ``SMALL_MILL_BALLS`` balls (the default 2D mill: 7.7
+-> 6.3 us a step from 8 to 32, benchmarks of 2026-12-20 in the README)."""
 
 PIPELINE_DEFAULT = False
 """Whether a GPU run looks at its flags pipelined (``Simulation(pipeline=...)``) by default: off
@@ -67,14 +69,18 @@ class Simulation(ReadOut, FlagLooks):
     "refuse": raise ValueError instead; "allow": take them as they are — the contact law
     then releases the stored elastic energy, as tests of the law want), ``lazy_flags``
     (look at the rebuild flags every K steps with a lowered trigger; default: on for
-    GPUs, off for the CPU where the flags are host memory), ``liner_slots`` (initial
+    GPUs and for CPU graphs, off for the CPU where the flags are host memory), ``liner_slots`` (initial
     number of liner contacts a ball keeps with their histories, >= 1; a ball rarely
     touches more than the shell, a lifter face and its corner at once, so 4 is seldom
     exceeded, and a full row grows x2 after the step that overflowed it), ``graphs``
     (replay the K steps between two flag checks as one recorded graph — a CUDA graph
     on a GPU, Warp's CPU graph on the CPU — instead of K launches from Python;
-    needs lazy flags and one thread; default: on for GPUs and for one-thread CPU runs
-    below ``GRAPH_MAX_BALLS`` balls, where the launch overhead is the cost).
+    needs lazy flags and one thread; default: on for GPUs, off for the CPU, where one
+    launch makes several steps and stops after the step that sets a flag, so the list is
+    rebuilt without the lowered trigger's extra rebuilds), ``steps_per_launch`` (CPU, half
+    list: the most steps one launch makes; default ``SMALL_MILL_STEPS`` on one thread below
+    ``SMALL_MILL_BALLS`` balls, else ``STEPS_PER_LAUNCH``; 1 launches the pair pass and the
+    step kernel once a step from Python, the oracle of the tests).
 
     ``warpmill.Simulation`` is this class.  Build the engine, step it yourself, read the
     state as numpy arrays (``warpmill.run`` does this with sampling, frames and the power
@@ -111,6 +117,7 @@ class Simulation(ReadOut, FlagLooks):
         compile_out: tuple = (),
         pair_list: str | None = None,
         pipeline: bool | None = None,
+        steps_per_launch: int | None = None,
     ):
         init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -195,9 +202,14 @@ class Simulation(ReadOut, FlagLooks):
         self.k_step = make_step_kernel(self.features)
         self.k_pairs = make_pair_kernel(self.features) if (self.half_list and self.features.ball_ball) else None
         self.k_thread = make_thread_step_kernel(self.features) if (self.k_pairs and self.threads == 2) else None
-        """Two CPU threads on a half list: one launch a step each, meeting inside it (two_threads.py)."""
-        self.steps_per_launch = STEPS_PER_LAUNCH if self.k_thread is not None else 1
-        """Most steps one launch makes (two threads on a half list; the event buffer holds them)."""
+        """Two CPU threads on a half list: one launch a step each, meeting inside it (two_threads.py);
+        one thread without graphs builds it at its first step (``_solo_step``)."""
+        if steps_per_launch is None:
+            steps_per_launch = SMALL_MILL_STEPS if (self.threads == 1 and n < SMALL_MILL_BALLS) else STEPS_PER_LAUNCH
+        elif isinstance(steps_per_launch, bool) or not isinstance(steps_per_launch, int) or steps_per_launch < 1:
+            raise ValueError(f"steps_per_launch = {steps_per_launch!r}: must be an integer >= 1")
+        self.steps_per_launch = int(steps_per_launch) if (self.k_pairs and dev.is_cpu) else 1
+        """Most steps one launch makes (a half list on the CPU; the event buffer holds them)."""
         self.barrier = wp.zeros(3, dtype=wp.int32, device="cpu")
         self.k_rotation = make_liner_rotation(self.features)[1] if self.features.segments else None
         """Writes State.liner_cs, which only the lifter faces and corners read."""
@@ -216,9 +228,9 @@ class Simulation(ReadOut, FlagLooks):
         self._since_check = 0
         cpu = self.device.is_cpu
         if lazy_flags is None:
-            # the schedule of flag checks depends on the scene only, not on the threads:
-            # one and two threads give the same result
-            lazy_flags = (not cpu) or n < GRAPH_MAX_BALLS
+            # the schedule of flag checks depends on the scene (and the device) only, not on the
+            # threads: one and two threads give the same result
+            lazy_flags = (not cpu) or bool(graphs)
         self.lazy_flags = bool(lazy_flags)
         if graphs is None:
             graphs = self.lazy_flags
@@ -405,6 +417,27 @@ class Simulation(ReadOut, FlagLooks):
         rec[0].launch()
         self.launch_counts["thread_step"] += 1
 
+    def _solo_step(self, lst: int, n_steps: int, stop: int) -> int:
+        """Up to ``n_steps`` half-list steps on one CPU thread in one launch of the threads'
+        kernel (``kernels/two_threads.py``, alone: all the pairs, then all the balls);
+        ``stop``: end after a step that set a flag.  Returns the steps made."""
+        if self.k_thread is None:
+            self.k_thread = make_thread_step_kernel(self.features)
+        key = ("solo", id(self.state), lst, n_steps, stop)
+        rec = self._launches.get(key)
+        if rec is None:
+            n = self.n_active
+            rec = self._launches[key] = wp.launch(self.k_thread, dim=1, device=self.device, record_cmd=True, inputs=[
+                0, n, self.pair_order, 0, n, 0, 0, n_steps, stop, wp.int64(two_threads.BARRIER_SPIN_LIMIT),
+                self.barrier, self._done, self._work, self.float_t(self.trigger), self.dmodel, self.state,
+                self.lists[lst], self.walls, self.acc, self.state_next, self.sums])
+        rec.launch()
+        self.launch_counts["solo_step"] += 1
+        k = int(self._done_np[0])
+        if not 1 <= k <= n_steps:
+            raise RuntimeError(f"the CPU thread made {k} steps (asked for {n_steps})")
+        return k
+
     def _two_thread_step(self, lst: int, n_steps: int, stop: int) -> int:
         """Up to ``n_steps`` steps on two threads; returns the steps made."""
         first_call(self.k_thread, lambda: self._thread_launch(lst, 0, meet=0))
@@ -496,13 +529,18 @@ class Simulation(ReadOut, FlagLooks):
                     self.state, self.state_next = self.state_next, self.state
             else:
                 lst = self.nlist
-                if self.k_thread is not None and 0 < self.pair_at < self.n_active and self.n_active >= 2:
-                    # several steps a launch: to the next look at the flags (lazy), or up to
-                    # STEPS_PER_LAUNCH, stopping after a step that set one (every-step look)
-                    eager = self.check_every == 1
-                    most = min(self.steps_per_launch, n_steps - done,
-                               self.steps_per_launch if eager else self.check_every - self._since_check)
+                # several steps a launch: to the next look at the flags (lazy), or up to
+                # STEPS_PER_LAUNCH, stopping after a step that set one (every-step look)
+                eager = self.check_every == 1
+                most = min(self.steps_per_launch, n_steps - done,
+                           self.steps_per_launch if eager else self.check_every - self._since_check)
+                if self.threads == 2 and self.k_thread is not None and 0 < self.pair_at < self.n_active:
                     k = self._two_thread_step(lst, most, int(eager))
+                    if k % 2:
+                        self.state, self.state_next = self.state_next, self.state
+                elif self.threads == 1 and self.steps_per_launch > 1 and not self.graphs and self.n_active >= 1:
+                    # (a graph run's first step is a plain launch of each kernel: loaded before a capture)
+                    k = self._solo_step(lst, most, int(eager))
                     if k % 2:
                         self.state, self.state_next = self.state_next, self.state
                 else:
