@@ -41,9 +41,9 @@ def test_event_buffer_drained_when_it_could_fill(monkeypatch):
     s = scene("2d", **{"run.events": True})
     ref = Simulation(s, threads=1)
     real = EventLog._most
-    monkeypatch.setattr(EventLog, "_most", lambda self, steps: 3 * (steps + 1))
+    monkeypatch.setattr(EventLog, "_most", lambda self, steps: steps + 1)
     small = Simulation(s, threads=1)
-    assert small.acc.ev_buf.shape[1] < real(small.event_log, small.check_every) / 10
+    assert small.acc.ev_buf.shape[1] < real(small.event_log, max(small.check_every, small.steps_per_launch)) / 10
     for sim in (ref, small):
         sim.set_omega(s.omega())
         sim.step(3000)

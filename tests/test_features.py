@@ -25,11 +25,13 @@ def test_plain_frictionless_drum_builds_and_launches_only_what_it_uses(pair_list
     sim.set_omega(s.omega())
     sim.step(300)
     kernels = sim.kernel_report()["kernels"]
-    pairs = {"pairs"} if pair_list == "half" else set()  # a half list's pair pass before each step
-    assert set(kernels) == {"grid_points", "hash_grid_build", "build_list_grid", "step"} | pairs
-    assert kernels["step"]["launches"] == 300
-    if pairs:
-        assert kernels["pairs"]["launches"] == 300
+    # a half list's steps (its pair pass, then the step) run several a launch in one kernel on one CPU thread
+    stepping = {"solo_step"} if pair_list == "half" else {"step"}
+    assert set(kernels) == {"grid_points", "hash_grid_build", "build_list_grid"} | stepping
+    if pair_list == "half":
+        assert 300 / sim.steps_per_launch <= kernels["solo_step"]["launches"] < 300 / 2
+    else:
+        assert kernels["step"]["launches"] == 300
     assert kernels["build_list_grid"]["launches"] == sim.n_rebuilds
 
 

@@ -268,33 +268,38 @@ def test_batch_equals_single_runs(tmp_path):
     for a, b in zip(one, many):
         sa, sb = a["summary"], b["summary"]
         assert sb["batch_worlds"] == 4 and sa["n_balls"] == sb["n_balls"] == 20 and sa["steps"] == sb["steps"]
-        # Round-off (1e-15: another neighbour order) grows through the charge's chaos, about x10 every 0.03 s
-        # here: measured 1e-8 in kinetic energy at 80 % of the run, 4.5e-7 at its end, 1.1e-6 in a mean power,
-        # 3e-4 in the last samples of the (impact-driven) torque power. A world mixed up with another is O(1).
+        # A batch rebuilds its list after any world's step that asks for it, so a world's neighbour order
+        # and pair-sum cut change at other steps than alone: round-off (1e-16), grown by the charge's chaos
+        # about x10 every 0.03 s. Measured on 2026-12-20 (the worst world): 8e-12 in kinetic energy at half
+        # the run, 2e-7 at 80 %, 1.4e-2 at its end, 2.9e-3 in the mean torque power (impact-driven; 1e-5 in
+        # the balance route). A world mixed up with another is O(1) from the start, and its powers 2-12 %
+        # apart (another seed or lifter), so the first half is held to round-off and the means to 1 %.
         for route in sweep.ROUTES:
             for suffix in ("_W", "_W_per_m"):
-                assert sb[route + suffix] == pytest.approx(sa[route + suffix], rel=1e-5), route
+                assert sb[route + suffix] == pytest.approx(sa[route + suffix], rel=1e-2), route
         for k in ("time", "power_torque", "kinetic_energy"):
             assert a["series"][k].shape == b["series"][k].shape
-            early = slice(0, int(0.8 * len(a["series"][k])))
-            np.testing.assert_allclose(b["series"][k][early], a["series"][k][early], rtol=1e-4, atol=1e-6)
-            np.testing.assert_allclose(b["series"][k], a["series"][k], rtol=1e-2, atol=1e-6)
+            early = slice(0, int(0.5 * len(a["series"][k])))
+            np.testing.assert_allclose(b["series"][k][early], a["series"][k][early], rtol=1e-8, atol=1e-9)
         assert a["frames"]["positions"].shape == b["frames"]["positions"].shape
-        early = slice(0, int(0.8 * len(a["frames"]["positions"])))
-        np.testing.assert_allclose(b["frames"]["positions"][early], a["frames"]["positions"][early], atol=1e-6)
-        np.testing.assert_allclose(b["frames"]["positions"], a["frames"]["positions"], atol=1e-4)
+        early = slice(0, int(0.5 * len(a["frames"]["positions"])))
+        np.testing.assert_allclose(b["frames"]["positions"][early], a["frames"]["positions"][early], atol=1e-9)
+        r_mill = default_scene().mill.radius
+        assert np.abs(b["frames"]["positions"][:, :, :2]).max() < r_mill  # the late frames: inside the mill
         np.testing.assert_allclose(a["model"]["radii"], b["model"]["radii"])
         # events: world-local numbering, same collisions
         ea, eb = a["events"], b["events"]
-        assert len(ea["t0"]) == len(eb["t0"]) > 0 and sa["events"] == sb["events"] == len(ea["t0"])
+        assert sa["events"] == len(ea["t0"]) > 0 and sb["events"] == len(eb["t0"])
+        assert len(eb["t0"]) == pytest.approx(len(ea["t0"]), rel=2e-2)
         assert (eb["world"] == 0).all() and eb["i"].max() < 20
+        half = 0.5 * a["series"]["time"][-1]
+        ea, eb = ({f: col[e["t1"] < half] for f, col in e.items()} for e in (ea, eb))  # ended in the first half
+        assert len(ea["t0"]) == len(eb["t0"]) > 0
         key = lambda e: np.lexsort((e["j"], e["i"], e["kind"], np.round(e["t0"], 9)))  # noqa: E731
         oa, ob = key(ea), key(eb)
         for f in ("kind", "i", "j"):
             np.testing.assert_array_equal(ea[f][oa], eb[f][ob])
-        early = ea["t0"][oa] < 0.8 * a["series"]["time"][-1]
-        np.testing.assert_allclose(eb["e_imp"][ob][early], ea["e_imp"][oa][early], rtol=1e-4, atol=1e-9)
-        np.testing.assert_allclose(eb["e_imp"][ob], ea["e_imp"][oa], rtol=1e-2, atol=1e-6)
+        np.testing.assert_allclose(eb["e_imp"][ob], ea["e_imp"][oa], rtol=1e-6, atol=1e-12)
     # different seeds fill different charges, the same seed fills the same one alone or in a batch
     assert not np.allclose(one[0]["frames"]["positions"][0], one[1]["frames"]["positions"][0])
 
