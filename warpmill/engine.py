@@ -350,33 +350,31 @@ class Simulation(ReadOut, FlagLooks):
             if max_count <= self.nbr_cap:
                 self.split.balance()
                 if self.half_list:
-                    self._balance_parts(counts)
+                    self._set_pair_order(self.n_active, counts)
                 break
             # overflow: grow both lists (the old keeps its rows), then build again
             self._grow_neighbors(max_count + 4)
         self.nlist = 1 - self.nlist
         self.n_rebuilds += 1
 
-    def _set_pair_order(self, n_active: int):
-        """The order the pair pass runs the active balls in (part 0, then part 1) and where the
-        parts meet (one CPU thread each)."""
-        self._parts_np = st.pair_parts(self.model.ball_world)
-        self.dmodel.pair_part.assign(self._parts_np)
-        order, self.pair_at = st.pair_order(self._parts_np, n_active)
-        self.pair_order = wp.array(order, dtype=wp.int32, device=self.device)
-
-    def _balance_parts(self, counts: np.ndarray):
-        """Cut each world's pair sums where its listed pairs split in two (``st.balanced_parts``),
-        after a rebuild (the sums are all zero between steps).  The order array is rewritten in
-        place, so recorded launches and graphs keep it; the threads' launches see the new meeting
-        point of the parts (``_thread_launch``)."""
-        parts = st.balanced_parts(self.model.ball_world, counts, self.n_active)
-        if np.array_equal(parts, self._parts_np):
-            return
-        self._parts_np = parts
+    def _set_pair_order(self, n_active: int, counts: np.ndarray | None = None):
+        """The pair-sum part of each ball, the order the pair pass runs the active balls in (part
+        0, then part 1) and where the parts meet (one CPU thread each): each world's halves by
+        index, or with ``counts`` (the half list's row lengths, after a rebuild: the sums are all
+        zero between steps) cut where its listed pairs split in two (``st.balanced_parts``).  The
+        order array is rewritten in place while its length holds, so recorded launches and graphs
+        keep it; the threads' launches see the new meeting point of the parts (``_thread_launch``)."""
+        bw = self.model.ball_world
+        parts = st.pair_parts(bw) if counts is None else st.balanced_parts(bw, counts, n_active)
+        order, at = st.pair_order(parts, n_active)
+        if getattr(self, "pair_order", None) is not None and self.pair_order.shape[0] == len(order):
+            if at == self.pair_at and np.array_equal(parts, self._parts_np):
+                return
+            self.pair_order.assign(order)
+        else:
+            self.pair_order = wp.array(order, dtype=wp.int32, device=self.device)
+        self._parts_np, self.pair_at = parts, at
         self.dmodel.pair_part.assign(parts)
-        order, self.pair_at = st.pair_order(parts, self.n_active)
-        self.pair_order.assign(order)
 
     def _grow_neighbors(self, cap: int):
         for lst in self.lists:
@@ -409,13 +407,20 @@ class Simulation(ReadOut, FlagLooks):
             n, at = self.n_active, self.pair_at
             pairs = ((0, at), (at, n - at))[me] if meet else (0, 0)
             balls = ((0, half[0]), (half[0], n - half[0]))[me] if meet else (0, 0)
-            rec = self._launches[key] = (wp.launch(self.k_thread, dim=1, device=self.device, record_cmd=True, inputs=[
-                pairs[0], pairs[1], self.pair_order, balls[0], balls[1], me, meet, n_steps, stop,
-                wp.int64(two_threads.BARRIER_SPIN_LIMIT), self.barrier, self._done, self._work,
-                self.float_t(self.trigger), self.dmodel, self.state, self.lists[lst], self.walls, self.acc,
-                self.state_next, self.sums]), half)
+            rec = self._launches[key] = (self._record_thread_step(lst, pairs, balls, me, meet, n_steps, stop), half)
         rec[0].launch()
         self.launch_counts["thread_step"] += 1
+
+    def _record_thread_step(self, lst: int, pairs: tuple, balls: tuple, me: int, meet: int, n_steps: int,
+                            stop: int):
+        """A recorded launch of the threads' kernel from the current State with list ``lst``:
+        pairs order[pairs[0] : + pairs[1]], then balls balls[0] .. + balls[1], as thread ``me``
+        (``meet`` = 0: no meetings, one thread alone)."""
+        return wp.launch(self.k_thread, dim=1, device=self.device, record_cmd=True, inputs=[
+            pairs[0], pairs[1], self.pair_order, balls[0], balls[1], me, meet, n_steps, stop,
+            wp.int64(two_threads.BARRIER_SPIN_LIMIT), self.barrier, self._done, self._work,
+            self.float_t(self.trigger), self.dmodel, self.state, self.lists[lst], self.walls, self.acc,
+            self.state_next, self.sums])
 
     def _solo_step(self, lst: int, n_steps: int, stop: int) -> int:
         """Up to ``n_steps`` half-list steps on one CPU thread in one launch of the threads'
@@ -426,11 +431,8 @@ class Simulation(ReadOut, FlagLooks):
         key = ("solo", id(self.state), lst, n_steps, stop)
         rec = self._launches.get(key)
         if rec is None:
-            n = self.n_active
-            rec = self._launches[key] = wp.launch(self.k_thread, dim=1, device=self.device, record_cmd=True, inputs=[
-                0, n, self.pair_order, 0, n, 0, 0, n_steps, stop, wp.int64(two_threads.BARRIER_SPIN_LIMIT),
-                self.barrier, self._done, self._work, self.float_t(self.trigger), self.dmodel, self.state,
-                self.lists[lst], self.walls, self.acc, self.state_next, self.sums])
+            everything = (0, self.n_active)
+            rec = self._launches[key] = self._record_thread_step(lst, everything, everything, 0, 0, n_steps, stop)
         rec.launch()
         self.launch_counts["solo_step"] += 1
         k = int(self._done_np[0])
@@ -536,21 +538,18 @@ class Simulation(ReadOut, FlagLooks):
                            self.steps_per_launch if eager else self.check_every - self._since_check)
                 if self.threads == 2 and self.k_thread is not None and 0 < self.pair_at < self.n_active:
                     k = self._two_thread_step(lst, most, int(eager))
-                    if k % 2:
-                        self.state, self.state_next = self.state_next, self.state
                 elif self.threads == 1 and self.steps_per_launch > 1 and not self.graphs and self.n_active >= 1:
                     # (a graph run's first step is a plain launch of each kernel: loaded before a capture)
                     k = self._solo_step(lst, most, int(eager))
-                    if k % 2:
-                        self.state, self.state_next = self.state_next, self.state
                 else:
                     if self.k_pairs is not None:
                         self.split.run(lambda off, cnt, slot: self._pair_launch(lst, off, cnt, slot), self.k_pairs,
                                        at=self.pair_at)
                     self.split.run(lambda off, cnt, slot: self._step_launch(lst, off, cnt, slot), self.k_step,
                                    timed=True)
-                    self.state, self.state_next = self.state_next, self.state
                     k = 1
+                if k % 2:  # the states alternate every step
+                    self.state, self.state_next = self.state_next, self.state
             done += k
             self.step_index += k
             self._since_check += k
@@ -582,9 +581,7 @@ class Simulation(ReadOut, FlagLooks):
             self.event_log.retire(n_active)
         self.n_active = n_active
         self.split.reset(n_active)
-        self._set_pair_order(n_active)
-        if self.half_list:
-            self._balance_parts(self.lists[self.nlist].count.numpy())
+        self._set_pair_order(n_active, self.lists[self.nlist].count.numpy() if self.half_list else None)
         self._forget_launches()
 
     def set_omega(self, omega: np.ndarray | float):
