@@ -109,6 +109,27 @@ def profile_sweep(scenes, device, top=35):
     return wall, p.total_steps, s.getvalue()
 
 
+def side_by_side(scenes, device, streams_list=(1, 6)):
+    """The whole study cut short (settle 0.02 s, 0.05 revolutions) through ``run_sweep``, with
+    its batches one after another and side by side: wall time per stream count."""
+    import os
+
+    from warpmill.plan import plan
+    from warpmill.sweep import run_sweep
+
+    short = [s.with_overrides([f'run.device="{device}"', "time.settle=0.02", "time.revolutions=0.05",
+                               "time.steady_start_rev=0"]) for s in scenes]
+    steps = plan(short).total_steps
+    for n in streams_list:
+        os.environ["WARPMILL_SWEEP_GPU_STREAMS"] = str(n)
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            res = run_sweep(short, d, progress=False, batch=256)
+            wall = time.perf_counter() - t0
+        print(f"short study, {n} stream(s): {wall:.2f} s for {len(short)} runs ({res.done} done, "
+              f"{res.failed} failed), {steps} steps of the longest plan", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cuda:0")
@@ -116,6 +137,7 @@ def main(argv=None):
     ap.add_argument("--profile-dim", default="2d")
     ap.add_argument("--profile-size", type=float, default=0.01)
     ap.add_argument("--skip-stepping", action="store_true")
+    ap.add_argument("--side", action="store_true", help="also the short study through run_sweep, 1 and 6 streams")
     a = ap.parse_args(argv)
     from warpmill.report.study import study_scenes
 
@@ -133,6 +155,8 @@ def main(argv=None):
     wall, steps, text = profile_sweep(batches[(a.profile_dim, a.profile_size)], a.device)
     print(f"sweep of {a.profile_dim} {a.profile_size}: {steps} steps in {wall:.2f} s = {1e6 * wall / steps:.1f} us a step")
     print(text)
+    if a.side:
+        side_by_side(study_scenes(), a.device)
 
 
 if __name__ == "__main__":

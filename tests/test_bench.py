@@ -102,3 +102,34 @@ def test_terms_group_runs(monkeypatch, tmp_path):
     # the step is its kernels: the pair pass and the rest
     assert t["step_us"] == pytest.approx(t["kernels_us"]["pairs"] + t["kernels_us"]["step"])
     assert t["ball_ball_us"] == t["kernels_us"]["pairs"]
+
+
+def test_batch_group_starts_each_world_from_its_settled_charge(monkeypatch, tmp_path):
+    """The batch cases (worlds that differ in speed and lifter) time from their settled
+    charge: positions go back to their own worlds (a crash before: explicit positions were
+    for one world only)."""
+    monkeypatch.setenv("WARPMILL_BENCH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(bench, "TURN_REVOLUTIONS", 0.05)
+    monkeypatch.setattr(bench, "WARM_STEPS", 20)
+    case = bench.Case("2d tiny, batch of 3", ['domain.dimension="2d"', "media.count=12", "time.settle=0.15"],
+                      "batch", worlds=3)
+    monkeypatch.setattr(bench, "CASES", [case])
+    scenes = bench.scenes_of(case, "cpu")
+    charge = bench.settled_charge(scenes, "cpu", log=lambda s: None)
+    assert list(charge["counts"]) == [12, 12, 12]
+    from warpmill.engine import Simulation
+
+    sim = Simulation(scenes, positions=bench.charge_positions(charge), velocities=charge["v"], spins=charge["w"],
+                     overlaps="allow")
+    x, v, _ = sim.state_numpy()
+    np.testing.assert_array_equal(x, charge["x"])
+    np.testing.assert_array_equal(v, charge["v"])
+    # every world has its 12 balls, settled in the bottom half of its mill (own frame)
+    np.testing.assert_array_equal(np.bincount(sim.model.ball_world), [12, 12, 12])
+    assert np.all(np.linalg.norm(x[:, :2], axis=1) < scenes[0].mill.radius)
+    assert np.all(x[:, 1] < 0)
+    sim.close()
+    out = tmp_path / "b.json"
+    assert main(["bench", "--steps", "30", "--threads", "1", "--groups", "batch", "--json", str(out)]) == 0
+    (row,) = json.loads(out.read_text())["cases"]
+    assert row["worlds"] == 3 and row["balls"] == 36

@@ -287,3 +287,24 @@ def test_lazy_rebuild_check_misses_no_contact(dim):
         eager.step(lazy.check_every * 11)
         assert not untracked_touching_pairs(lazy).any()
     np.testing.assert_allclose(sum(lazy.energies()), sum(eager.energies()), rtol=0.05)
+
+
+def test_explicit_positions_of_a_batch_go_one_list_per_world():
+    """A batch built from its own fill's positions, given back as one array per world, is the
+    same model; a list of the wrong length, or a flat array for a batch, names the field."""
+    from warpmill.model import build_model
+    from warpmill.scene import default_scene
+
+    scenes = [default_scene().with_overrides(['domain.dimension="2d"', "media.count=10", f"run.seed={k}",
+                                              f"mill.speed_percent_critical={60 + 10 * k}"]) for k in range(3)]
+    filled = build_model(scenes)
+    per = [filled.x0[filled.ball_world == w] for w in range(3)]
+    again = build_model(scenes, per)
+    np.testing.assert_array_equal(again.x0, filled.x0)
+    np.testing.assert_array_equal(again.ball_world, filled.ball_world)
+    with pytest.raises(ValueError, match="positions: a batch of 3 worlds takes a list of 3 arrays"):
+        build_model(scenes, per[:2])
+    with pytest.raises(ValueError, match="positions: a batch of 3 worlds"):
+        build_model(scenes, filled.x0)
+    with pytest.raises(ValueError, match="diameters of world 1: 3 given for 10 positions"):
+        build_model(scenes, per, [np.full(10, 0.03), np.full(3, 0.03), np.full(10, 0.03)])

@@ -38,7 +38,7 @@ TURN_REVOLUTIONS = 0.25
 running shape: shoulder, toe and cascade form within a quarter turn)."""
 WARM_STEPS = 300
 """Steps after a restart before timing (compilation, springs, first rebuilds)."""
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 
 
 @dataclass
@@ -132,7 +132,8 @@ def settled_charge(scenes: list[Scene], device: str, log=print) -> dict:
     period = max(s.revolution_period() for s in scenes)
     sim.step(int(math.ceil(TURN_REVOLUTIONS * period / sim.dt)))
     x, v, w = sim.state_numpy()
-    out = {"x": x, "v": v, "w": w, "theta": sim.liner_angle(), "steps": np.array(sim.step_index)}
+    out = {"x": x, "v": v, "w": w, "theta": sim.liner_angle(), "steps": np.array(sim.step_index),
+           "counts": np.bincount(sim.model.ball_world, minlength=sim.model.n_worlds)}
     sim.close()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
@@ -140,6 +141,11 @@ def settled_charge(scenes: list[Scene], device: str, log=print) -> dict:
     os.replace(tmp, path)
     log(f"  (settled {sim.model.n_balls} balls in {sim.step_index} steps, {time.perf_counter() - t0:.0f} s; cached)")
     return out
+
+
+def charge_positions(charge: dict) -> list[np.ndarray]:
+    """The settled charge's positions as ``Simulation`` takes them: one array per world."""
+    return np.split(charge["x"], np.cumsum(charge["counts"])[:-1])
 
 
 def _sync(sim):
@@ -156,7 +162,7 @@ def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: i
     from .engine import Simulation
     from .run import Probe
 
-    sim = Simulation(scenes, positions=charge["x"], velocities=charge["v"], spins=charge["w"], threads=threads,
+    sim = Simulation(scenes, positions=charge_positions(charge), velocities=charge["v"], spins=charge["w"], threads=threads,
                      overlaps="allow", device=device, compile_out=compile_out)
     sim.set_omega([s.omega() for s in scenes])
     sim.set_liner_angle(charge["theta"])
@@ -217,14 +223,14 @@ def time_terms(scenes: list[Scene], charge: dict, device: str = "cpu", repeats: 
         return sim
 
     theta = charge["theta"]
-    warm = sim_at(charge["x"], charge["v"], charge["w"])
+    warm = sim_at(charge_positions(charge), charge["v"], charge["w"])
     warm.step(WARM_STEPS)
     theta, state = warm.liner_angle(), warm.state_numpy()
     warm.close()
     kt, steps = {}, {}
     for name, co in (("full", ()), ("no_liner", ("liner",)), ("no_ball_ball", ("ball_ball",)),
                      ("neither", ("liner", "ball_ball"))):
-        sim = sim_at(*state, compile_out=co)
+        sim = sim_at(charge_positions({"x": state[0], "counts": charge["counts"]}), *state[1:], compile_out=co)
         sim.step(1)  # every variant from the same state, its springs one step old
         t = sim.kernel_times(repeats)
         if name == "full":

@@ -32,7 +32,7 @@ from . import streams
 from .device import init_warp
 from .event_log import EventLog
 from .threads import Split, first_call
-from .model import Model, build_model
+from .model import Model, build_model, per_world
 from .flags import DRAIN_EVERY, FlagLooks
 from .readout import ReadOut
 from .scene import Scene
@@ -60,7 +60,8 @@ class Simulation(ReadOut, FlagLooks):
     """A batch of mills on one device.
 
     Parameters: ``scenes`` (one Scene or a list: one world each), optional
-    explicit ``positions``/``velocities``/``spins``/``diameters`` (one world),
+    explicit ``positions``/``velocities``/``spins``/``diameters`` (for a batch: a list of
+    arrays, one per world; velocities and spins also as one array of all balls),
     ``threads`` (CPU: 1 or 2; default from the scene, 0 = auto), ``neighbor``
     ("grid" = hash grid, "brute" = O(N^2) oracle build), ``nbr_capacity`` (initial
     Verlet-list row capacity; it grows on overflow), ``overlaps`` ("resolve": given
@@ -164,9 +165,14 @@ class Simulation(ReadOut, FlagLooks):
         self.gravity = self.dmodel.gravity
         self.world_origin = wp.array(m.world_origin, dtype=wp.vec3, device=dev)
 
-        x0 = m.x0 if positions is None else np.asarray(positions, float).reshape(-1, 3)
-        v0 = np.zeros((n, 3)) if velocities is None else np.asarray(velocities, float).reshape(-1, 3)
-        w0 = np.zeros((n, 3)) if spins is None else np.asarray(spins, float).reshape(-1, 3)
+        x0 = m.x0
+        # velocities and spins: one (n, 3) array for all balls, or a list per world as positions
+        v0, w0 = (np.zeros((n, 3)) if a is None else np.concatenate(
+            [p.reshape(-1, 3) for p in per_world(a, m.n_worlds if isinstance(a, (list, tuple)) else 1, name)])
+            for a, name in ((velocities, "velocities"), (spins, "spins")))
+        for a, name in ((v0, "velocities"), (w0, "spins")):
+            if len(a) != n:
+                raise ValueError(f"{name}: {len(a)} given for {n} balls")
         self.state = st.new_state(T, v3, x0, v0, w0, m.n_worlds, dev)
         """The balls now (``kernels/types.py`` State)."""
         self.state_next = st.new_state(T, v3, x0, v0, w0, m.n_worlds, dev)

@@ -232,13 +232,24 @@ def _csr(name, per_world):
     return {name: flat if len(flat) else np.zeros(1, np.int32), name + "_start": start}
 
 
+def per_world(values, n_worlds: int, name: str) -> list[np.ndarray]:
+    """Explicit per-ball ``values`` as one float array per world: an array (or a list of one)
+    for one world, a list of ``n_worlds`` arrays for a batch (balls are stored world by world)."""
+    if n_worlds == 1:
+        return [np.asarray(values, dtype=float)]
+    if not isinstance(values, (list, tuple)) or len(values) != n_worlds:
+        raise ValueError(f"{name}: a batch of {n_worlds} worlds takes a list of {n_worlds} arrays, one per world")
+    return [np.asarray(v, dtype=float) for v in values]
+
+
 def build_model(
     scenes: Scene | list[Scene],
     positions: np.ndarray | None = None,
     diameters: np.ndarray | None = None,
 ) -> Model:
     """Build the model of a batch; balls are placed by the fill unless ``positions``
-    (and ``diameters``) are given (single world only)."""
+    (and ``diameters``) are given: an array for one world, a list of arrays (one per world)
+    for a batch (``per_world``)."""
     if isinstance(scenes, Scene):
         scenes = [scenes]
     for s in scenes:
@@ -255,11 +266,11 @@ def build_model(
     reach = 0.0
     for w, (s, g) in enumerate(zip(scenes, liners)):
         if positions is not None:
-            if len(scenes) != 1:
-                raise ValueError("explicit positions are for a single world")
-            x = np.asarray(positions, dtype=float).reshape(-1, 3)
+            x = per_world(positions, len(scenes), "positions")[w].reshape(-1, 3)
             d = (np.full(len(x), s.max_diameter()) if diameters is None
-                 else np.asarray(diameters, dtype=float).reshape(-1))
+                 else per_world(diameters, len(scenes), "diameters")[w].reshape(-1))
+            if len(d) != len(x):
+                raise ValueError(f"diameters of world {w}: {len(d)} given for {len(x)} positions")
         else:
             rng = np.random.default_rng(s.run.seed)  # a world fills alike alone or in a batch
             x, d = place_balls(s, g.inner_radius, rng)
