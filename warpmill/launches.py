@@ -1,0 +1,143 @@
+"""How a Simulation launches its kernels (a part of ``warpmill.engine.Simulation``): the
+launches recorded once and replayed (one per kernel, or one of the CPU threads' kernel for
+several steps), the two CPU threads' launches and the one thread's (``kernels/two_threads.py``),
+and the GPU's graphs of the K steps between two looks at the flags."""
+
+from __future__ import annotations
+
+import warnings
+
+import warp as wp
+
+from warpmill.kernels import two_threads
+from warpmill.kernels.two_threads import BARRIER_ERROR, make_thread_step_kernel
+
+from . import streams
+from .threads import first_call
+
+
+class Launches:
+    """The launches of a Simulation (see the module docstring)."""
+
+    def _forget_launches(self):
+        """Recorded launches and graphs hold the arrays of their time: drop them after a change."""
+        self._launches = {}
+        self._graphs = {}
+        if hasattr(self, "_barrier_np"):
+            self._barrier_np[:] = 0  # no launch in flight: the two threads' counters start again
+
+    def _thread_launch(self, lst: int, me: int, meet: int = 1, n_steps: int = 1, stop: int = 0):
+        """Thread ``me``'s share of up to ``n_steps`` half-list steps (``kernels/two_threads.py``):
+        its part of the pairs, the barrier, its range of the balls (split where the threads'
+        times balance); ``stop``: end after a step that set a flag."""
+        key = ("thread", id(self.state), lst, me, meet, n_steps, stop)
+        half = (self.split.at, self.pair_at)
+        rec = self._launches.get(key)
+        if rec is None or rec[1] != half:
+            n, at = self.n_active, self.pair_at
+            pairs = ((0, at), (at, n - at))[me] if meet else (0, 0)
+            balls = ((0, half[0]), (half[0], n - half[0]))[me] if meet else (0, 0)
+            rec = self._launches[key] = (self._record_thread_step(lst, pairs, balls, me, meet, n_steps, stop), half)
+        rec[0].launch()
+        self.launch_counts["thread_step"] += 1
+
+    def _record_thread_step(self, lst: int, pairs: tuple, balls: tuple, me: int, meet: int, n_steps: int,
+                            stop: int):
+        """A recorded launch of the threads' kernel from the current State with list ``lst``:
+        pairs order[pairs[0] : + pairs[1]], then balls balls[0] .. + balls[1], as thread ``me``
+        (``meet`` = 0: no meetings, one thread alone)."""
+        return wp.launch(self.k_thread, dim=1, device=self.device, record_cmd=True, inputs=[
+            pairs[0], pairs[1], self.pair_order, balls[0], balls[1], me, meet, n_steps, stop,
+            wp.int64(two_threads.BARRIER_SPIN_LIMIT), self.barrier, self._done, self._work,
+            self.float_t(self.trigger), self.dmodel, self.state, self.lists[lst], self.walls, self.acc,
+            self.state_next, self.sums])
+
+    def _solo_step(self, lst: int, n_steps: int, stop: int) -> int:
+        """Up to ``n_steps`` half-list steps on one CPU thread in one launch of the threads'
+        kernel (``kernels/two_threads.py``, alone: all the pairs, then all the balls);
+        ``stop``: end after a step that set a flag.  Returns the steps made."""
+        if self.k_thread is None:
+            self.k_thread = make_thread_step_kernel(self.features)
+        key = ("solo", id(self.state), lst, n_steps, stop)
+        rec = self._launches.get(key)
+        if rec is None:
+            everything = (0, self.n_active)
+            rec = self._launches[key] = self._record_thread_step(lst, everything, everything, 0, 0, n_steps, stop)
+        rec.launch()
+        self.launch_counts["solo_step"] += 1
+        k = int(self._done_np[0])
+        if not 1 <= k <= n_steps:
+            raise RuntimeError(f"the CPU thread made {k} steps (asked for {n_steps})")
+        return k
+
+    def _two_thread_step(self, lst: int, n_steps: int, stop: int) -> int:
+        """Up to ``n_steps`` steps on two threads; returns the steps made."""
+        first_call(self.k_thread, lambda: self._thread_launch(lst, 0, meet=0))
+        self.split.both(lambda: self._thread_launch(lst, 0, 1, n_steps, stop),
+                        lambda: self._thread_launch(lst, 1, 1, n_steps, stop), self.k_thread)
+        if self._work_np.min() > 0:  # the balls' shares, timed inside the launch (``balance``)
+            self.split.add_times(*self._work_np)
+        self._work_np[:] = 0
+        if self._barrier_np[BARRIER_ERROR]:
+            raise RuntimeError("the two CPU threads lost each other at the barrier of a step (one stopped)")
+        k0, k1 = (int(k) for k in self._done_np)
+        if k0 != k1 or not 1 <= k0 <= n_steps:
+            raise RuntimeError(f"the two CPU threads made {k0} and {k1} steps (asked for {n_steps})")
+        return k0
+
+    def _recorded(self, name: str, kernel, inputs, key, off: int, cnt: int):
+        """A recorded launch of ``kernel`` (recorded once per ``key``, replayed with the step
+        index its State holds: cheap on the CPU)."""
+        rec = self._launches.get(key)
+        if rec is None:
+            cmd = wp.launch(kernel, dim=cnt, device=self.device, record_cmd=True, inputs=inputs)
+            rec = self._launches[key] = [cmd, off, cnt]
+        elif rec[1:] != [off, cnt]:  # the two threads' split moved
+            rec[0].set_dim(cnt)
+            rec[0].set_param_at_index(0, off)
+            rec[1:] = [off, cnt]
+        rec[0].launch()
+        self.launch_counts[name] += 1
+
+    def _step_launch(self, lst: int, off: int, cnt: int, slot: int):
+        """The step kernel from the current State to the other, with list ``lst``."""
+        self._recorded("step", self.k_step, self._step_inputs(lst, off, slot, self.state, self.state_next),
+                       ("step", id(self.state), lst, slot), off, cnt)
+
+    def _pair_launch(self, lst: int, off: int, cnt: int, slot: int):
+        """The half list's pair pass over the current State, with list ``lst``."""
+        self._recorded("pairs", self.k_pairs, self._pair_inputs(lst, off, slot, self.state),
+                       ("pairs", id(self.state), lst, slot), off, cnt)
+
+    def _step_inputs(self, lst, off, slot, s_in, s_out):
+        return [off, slot, self.float_t(self.trigger), self.dmodel, s_in, self.lists[lst], self.walls,
+                self.acc, s_out, self.sums]
+
+    def _pair_inputs(self, lst, off, slot, s_in):
+        return [off, self.pair_order, slot, self.dmodel, s_in, self.lists[lst], self.acc, self.sums]
+
+    def _graph(self, n_steps: int):
+        """The graph of ``n_steps`` steps from the current State with the current list,
+        captured once per (State, list, length): the chunks between samples and flag checks
+        repeat a few lengths, so almost every step runs in a graph."""
+        key = (id(self.state), self.nlist, n_steps)
+        g = self._graphs.get(key)
+        if g is None:
+            n = self.n_active
+            a, b = self.state, self.state_next
+            try:
+                with streams.capture_guard(self.device), wp.ScopedCapture(device=self.device) as cap:
+                    for _ in range(n_steps):
+                        if self.k_pairs is not None:
+                            wp.launch(self.k_pairs, dim=n, device=self.device, block_dim=self.block_dim,
+                                      inputs=self._pair_inputs(self.nlist, 0, 0, a))
+                        wp.launch(self.k_step, dim=n, device=self.device, block_dim=self.block_dim,
+                                  inputs=self._step_inputs(self.nlist, 0, 0, a, b))
+                        a, b = b, a
+            except Exception as e:  # noqa: BLE001  (a device or driver without graph capture)
+                warnings.warn(f"graph capture failed on {self.device} ({type(e).__name__}: {e}); stepping launch by "
+                              "launch (graphs=False)", RuntimeWarning, stacklevel=3)
+                self.graphs = False
+                return None
+            g = self._graphs[key] = cap.graph
+        return g
