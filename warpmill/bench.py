@@ -80,6 +80,9 @@ CASES = [
     _size_case(1000000, True),
     *[Case(f"2d 30 mm, batch of {k}", ['domain.dimension="2d"'], "batch", worlds=k, big=k > 256)
       for k in (1, 16, 256, 4096)],
+    # a batch of 2D mills of a million balls (the GPU goal): 2560 worlds of 394 balls of 10 mm
+    Case("2d 10 mm, batch of 2560 (1e6 balls)", ['domain.dimension="2d"', "media.diameter=0.01"], "batch",
+         worlds=2560, big=True),
     Case("3d 20 mm float64", ['domain.dimension="3d"', "media.diameter=0.02", 'run.precision="float64"'],
          "precision"),
 ]
