@@ -119,7 +119,7 @@ def side_by_side(scenes, device, streams_list=(1, 6)):
 
     short = [s.with_overrides([f'run.device="{device}"', "time.settle=0.02", "time.revolutions=0.05",
                                "time.steady_start_rev=0"]) for s in scenes]
-    steps = plan(short).total_steps
+    steps = max(plan([s]).total_steps for s in short)
     for n in streams_list:
         os.environ["WARPMILL_SWEEP_GPU_STREAMS"] = str(n)
         with tempfile.TemporaryDirectory() as d:

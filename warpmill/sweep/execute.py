@@ -27,12 +27,14 @@ BATCHES_PER_WORKER = 3
 ball-steps, so the workers end close together (the batches go out largest first)."""
 
 
-STREAMS_PER_GPU = 6
+STREAMS_PER_GPU = 1
 """A CUDA sweep on one GPU runs up to this many batches side by side, each on its own
-stream (``warpmill.streams``): one study batch leaves most of the card idle.
-tests/test_cuda.py's side-by-side sweep (six worlds in three batches, one after another and
-side by side: identical files) passed on an H200 on 2026-12-19; its speed-up on the study is
-not measured yet.  ``WARPMILL_SWEEP_GPU_STREAMS=1`` runs the batches one after another."""
+stream (``warpmill.streams``).  Measured on an H200 on 2026-12-20
+(``benchmarks/gpu_profile.py --side``: the study's 168 runs cut to 0.02 s of settling and
+0.05 revolutions, six batches): 28.4 s with 6 streams, 23.8 s with 1.  The batches are bound
+by the host's turns at Warp and the latency of a step, not by the card, so the default
+runs them one after another; ``WARPMILL_SWEEP_GPU_STREAMS=N`` (or this) runs N side by side
+(tests/test_cuda.py's side-by-side sweep gives the same files)."""
 
 
 def streams_per_gpu() -> int:
