@@ -187,7 +187,7 @@ class Simulation(ReadOut, FlagLooks, Launches):
         """Two Verlet lists (NeighborList): a rebuild reads one and writes the other."""
         self.nlist = 0
         """Index of the current list in ``lists``."""
-        self.acc = st.new_accumulators(T, ft, n, dev)
+        self.acc, self._flags = st.new_accumulators(T, ft, n, dev)
         """Accumulators, flags and the ended-event buffer (Accumulators)."""
         self.half_list = self.features.half_list
         self.sums = st.new_pair_sums(T, v3, n, self.half_list, dev)

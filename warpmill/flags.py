@@ -85,23 +85,19 @@ class FlagLooks:
 
     def _flag_arrays(self):
         """What the host looks at every K steps: the rebuild flags, the slot-overflow flags, the
-        event buffer's fill."""
+        event buffer's fill (views, in this order, of the one array ``_flags``)."""
         return self.acc.move_flag, self.acc.overflow, self.acc.ev_count
 
     def _copy_flags(self, host):
-        """Queue a copy of the flag arrays, one after the other, into the host array ``host``."""
-        at = 0
-        for a in self._flag_arrays():
-            if self.device.is_cpu:
-                host.numpy()[at:at + len(a)] = a.numpy()
-            else:
-                wp.copy(host, a, at, 0, len(a))
-            at += len(a)
+        """Queue a copy of the flags (all three, one copy) into the host array ``host``."""
+        if self.device.is_cpu:
+            host.numpy()[:] = self._flags.numpy()
+        else:
+            wp.copy(host, self._flags)
 
     def _split_flags(self, flags: np.ndarray):
         """(rebuild flags, slot-overflow flags, event counts) of a copy made by ``_copy_flags``."""
-        cuts = np.cumsum([len(a) for a in self._flag_arrays()])
-        return np.split(flags, cuts[:-1])
+        return flags[0:2], flags[2:4], flags[4:6]
 
     def _check_flags(self):
         """Rebuild the list when a ball moved past the trigger, grow full liner slots,

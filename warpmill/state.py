@@ -95,16 +95,20 @@ def grow_wall_contacts(walls, slots: int, vec3, events: bool):
 
 
 def new_accumulators(T: Types, float_t, n: int, device):
+    """The accumulators, and the one int32 array (six words) that holds their flags: the
+    rebuild flags, the slot-overflow flags and the event buffer's fill (two thread slots each)
+    are views of it, so the host reads all three in one copy (``FlagLooks``)."""
     acc = T.Accumulators()
+    flags = wp.zeros(6, dtype=wp.int32, device=device)
     acc.torque = wp.zeros(n, dtype=wp.float64, device=device)
     acc.diss_n = wp.zeros(n, dtype=wp.float64, device=device)
     acc.diss_t = wp.zeros(n, dtype=wp.float64, device=device)
     acc.elastic = wp.zeros(n, dtype=float_t, device=device)
-    acc.move_flag = wp.zeros(2, dtype=wp.int32, device=device)
-    acc.overflow = wp.zeros(2, dtype=wp.int32, device=device)
+    acc.move_flag = flags[0:2]
+    acc.overflow = flags[2:4]
+    acc.ev_count = flags[4:6]
     acc.ev_buf = wp.zeros((2, 1), dtype=Event, device=device)
-    acc.ev_count = wp.zeros(2, dtype=wp.int32, device=device)
-    return acc
+    return acc, flags
 
 
 def new_pair_sums(T: Types, vec3, n: int, half_list: bool, device):
