@@ -1,11 +1,13 @@
 """Ball-ball contacts through the Verlet list, and the O(N^2) oracle.
 
-Two ways over one pair law (``pair_law``):
+Three ways over one pair law (``pair_law``):
 
 - full list (GPU): ball i's row holds all its partners; each pair is computed from both
   sides and thread i writes ball i only (no atomics, the result independent of the launch
   order).  Each side keeps its own copy of the pair's tangential history (in its row);
   the copies evolve as mirror images.
+- full list split over lanes (``Features.row_lanes``): the same rows, L threads a row in a
+  row pass before the step (``make_row_pass``), each writing its part of the PairSums.
 - half list (CPU, ``Features.half_list``): row i holds the partners j > i; the pair pass
   computes each pair once and adds its force to both balls (``PairSums``, one part per
   CPU thread's range), so the law runs once a pair, as Newton's third law allows.
@@ -166,6 +168,76 @@ def make_ball_ball(feat: Features):
         return acc
 
     return ball_ball
+
+
+ROW_LANES = 4
+"""Lanes per ball of the row pass (``make_row_pass``): lane l takes columns l, l + L, ... of
+the ball's full-list row."""
+
+
+@functools.cache
+def make_row_pass(feat: Features):
+    """The row pass of a full list split over lanes (``Features.row_lanes`` = L): thread
+    (i, l) computes the pairs in columns l, l + L, ... of ball i's row, as the gather of
+    ``make_ball_ball`` does (each pair from both sides, writes to ball i only), and writes
+    their sums in part l of the PairSums; the step kernel adds the L parts.  L threads share
+    a row, so the chain of dependent loads of one thread is L times shorter (a GPU's step
+    of a few thousand balls is bound by that chain, not by the card)."""
+    float_t = feat.float_t
+    vec3 = feat.vec3
+    T = make_types(feat)
+    pair_law, pair_touched, pair_apart, separation = make_pair_funcs(feat)
+    moment = make_common(feat).moment
+    lanes = feat.row_lanes
+
+    @wp.kernel(module="unique")
+    def rows(
+        offset: int,
+        flag_slot: int,
+        model: T.Model,
+        state_in: T.State,
+        nlist: T.NeighborList,
+        acc_out: T.Accumulators,
+        sums: T.PairSums,
+    ):
+        tid = wp.tid()
+        i = offset + tid // lanes
+        lane = tid % lanes
+        half = float_t(0.5)
+        zero = float_t(0.0)
+        dt = model.dt
+        t_now = wp.float64(dt) * wp.float64(state_in.clock[0])
+        w = model.ball_world[i]
+        mat = model.material[w * 2 + PAIR_BALL_BALL]
+        xi = state_in.x[i]
+        vi = state_in.vc[i]
+        wi = state_in.wc[i]
+        ri = model.radius[i]
+        mi = model.mass[i]
+        period = model.world_length[w]
+        f_i = vec3(zero, zero, zero)
+        t_i = vec3(zero, zero, zero)
+        e_i = vec3(zero, zero, zero)
+        count = wp.min(nlist.count[i], nlist.nbr.shape[1])
+        for k in range(lane, count, lanes):
+            j = nlist.nbr[i, k]
+            d, dist2, rj, rsum = separation(xi, ri, j, period, model, state_in)
+            if dist2 < rsum * rsum and dist2 > zero:
+                out, arm_i, _arm_j, vn, m_eff = pair_law(d, dist2, rsum, ri, rj, vi, wi, mi, state_in.vc[j],
+                                                         state_in.wc[j], model.mass[j], nlist.hist[i, k], mat, dt)
+                f_i = f_i + out.force
+                t_i = t_i + moment(arm_i, out.force)
+                e_i = e_i + vec3(half * out.diss_n, half * out.diss_t, half * out.energy)
+                pair_touched(i, j, k, nlist, out.hist, out.diss_n, out.diss_t, half * m_eff * vn * vn, t_now)
+            else:
+                leftover = pair_apart(i, j, k, w, nlist, mat.k_s, acc_out, flag_slot, t_now)
+                if leftover > zero:
+                    e_i = e_i + vec3(zero, half * leftover, zero)
+        sums.force[lane, i] = f_i
+        sums.torque[lane, i] = t_i
+        sums.energy[lane, i] = e_i
+
+    return rows
 
 
 def make_pair_kernel(feat: Features):

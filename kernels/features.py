@@ -37,6 +37,10 @@ class Features:
     j > i, a pair pass adds each pair's force to both balls (``PairSums``), the step reads
     the sums.  False: full rows, each pair computed from both sides, gather only (the GPU's
     way: no write to another ball, no atomics)."""
+    row_lanes: int = 0
+    """With a full list: 0 gathers a ball's row in the step kernel; L >= 2 splits each row over
+    L threads of a row pass before the step (``ball_ball.make_row_pass``), whose L parts of
+    the ``PairSums`` the step adds up."""
 
     @property
     def liner_slots(self) -> bool:
@@ -60,6 +64,8 @@ class Features:
             parts.append(self.integrator)
         if self.half_list:
             parts.append("half-list")
+        if self.row_lanes:
+            parts.append(f"rows-{self.row_lanes}")
         if not self.ball_ball:
             parts.append("no-ball-ball")
         return "-".join(parts)

@@ -82,7 +82,16 @@ def make_step_funcs(feat: Features):
                 sums.force[part, i] = zero3
                 sums.torque[part, i] = zero3
                 sums.energy[part, i] = zero3
-        if wp.static(feat.ball_ball and not feat.half_list):
+        if wp.static(feat.ball_ball and feat.row_lanes > 0):
+            # the row pass wrote this ball's row in row_lanes parts (each part is rewritten every step)
+            for part in range(wp.static(feat.row_lanes)):
+                acc.force = acc.force + sums.force[part, i]
+                acc.torque = acc.torque + sums.torque[part, i]
+                e = sums.energy[part, i]
+                acc.diss_n = acc.diss_n + e[0]
+                acc.diss_t = acc.diss_t + e[1]
+                acc.energy = acc.energy + e[2]
+        if wp.static(feat.ball_ball and not feat.half_list and feat.row_lanes == 0):
             acc = f.ball_ball(i, w, xi, vc, wc, ri, mi, period, model.material[w * 2 + PAIR_BALL_BALL], model,
                               state_in, nlist, acc_out, flag_slot, t_now, acc)
         if wp.static(feat.shell or feat.segments or feat.endwalls):

@@ -31,6 +31,27 @@ def test_cpu_and_cuda_agree_on_one_seed(dim):
     np.testing.assert_allclose(acc_a[1] + acc_a[2], acc_b[1] + acc_b[2], rtol=2e-2)
 
 
+@pytest.mark.parametrize("dim", ["2d", "slab", "3d"])
+def test_cuda_row_pass_over_lanes_equals_the_gather(dim):
+    """On the GPU, in graphs: the full list's rows split over lanes (``pair_list="lanes"``) give
+    the gather's run to round-off (float64; only the order of the sums differs)."""
+    out = []
+    for pl in ("full", "lanes"):
+        s = scene(dim, **{"run.device": "cuda:0", "run.precision": "float64", "run.events": True})
+        sim = Simulation(s, pair_list=pl)
+        sim.step(1500)
+        sim.set_omega(s.omega())
+        sim.step(1500)
+        out.append((sim.state_numpy(), sim.take_accumulators(), sim.take_events(close_open=True), sim.graph_replays))
+    (sa, aa, ea, ga), (sb, ab, eb, gb) = out
+    assert ga > 0 and gb > 0
+    for a, b in zip(sa, sb):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, np.abs(a).max()))
+    for a, b in zip(aa, ab):
+        np.testing.assert_allclose(a, b, rtol=1e-7, atol=1e-15)
+    assert len(ea) == len(eb) > 0
+
+
 @pytest.mark.parametrize("e", [0.1, 0.4, 0.9])
 def test_cuda_head_on_restitution_and_contact_time(e):
     """On the GPU: restitution e and contact time t_c = pi / (omega_n sqrt(1 - zeta^2)),

@@ -18,10 +18,10 @@ from warpmill.engine import Simulation
 DIMS = ["2d", "slab", "3d"]
 
 
-def _pair(dim, **fields):
+def _pair(dim, pair_list=None, **fields):
     s = scene(dim, **{"run.events": True, **fields})
-    a = Simulation(s, threads=1, graphs=True)
-    b = Simulation(s, threads=1, graphs=False, lazy_flags=True, steps_per_launch=1)
+    a = Simulation(s, threads=1, graphs=True, pair_list=pair_list)
+    b = Simulation(s, threads=1, graphs=False, lazy_flags=True, steps_per_launch=1, pair_list=pair_list)
     assert a.graphs and not b.graphs and a.check_every == b.check_every >= 2
     return s, a, b
 
@@ -35,6 +35,19 @@ def test_graph_replay_equals_step_by_step(dim):
         sim.step(2 * sim.check_every + 3)
         sim.step(1500)
     assert a.graph_replays > 100 and b.graph_replays == 0
+    assert a.n_rebuilds == b.n_rebuilds > 1
+    assert_same_run(a, b)
+
+
+def test_graph_replay_of_the_row_pass_equals_step_by_step():
+    """A full list split over lanes (``pair_list="lanes"``): the graph holds the row pass
+    before each step, as the launches one by one do."""
+    s, a, b = _pair("slab", pair_list="lanes")
+    for sim in (a, b):
+        sim.step(801)
+        sim.set_omega(s.omega())
+        sim.step(900)
+    assert a.graph_replays > 50 and a.launch_counts["rows"] == b.launch_counts["rows"] == 1701
     assert a.n_rebuilds == b.n_rebuilds > 1
     assert_same_run(a, b)
 

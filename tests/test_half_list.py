@@ -1,6 +1,7 @@
 """The half list (CPU default: each pair listed and computed once, its force added to both
-balls) against the full list (the GPU's way: each pair computed from both sides), which is
-its oracle: the same pairs, the same forces and springs, the same run."""
+balls) and the full list split over lanes (a row pass, L threads a row) against the full
+list gathered in the step (the GPU's way: each pair computed from both sides), which is
+their oracle: the same pairs, the same forces and springs, the same run."""
 
 import numpy as np
 import pytest
@@ -34,12 +35,17 @@ def test_half_list_rows_hold_each_full_list_pair_once(dim):
     assert 2 * len(rows) == len(full_pairs)
 
 
+@pytest.mark.parametrize("other", ["half", "lanes"])
 @pytest.mark.parametrize("dim", DIMS)
-def test_half_and_full_lists_run_alike(dim):
+def test_half_and_full_lists_run_alike(dim, other):
     """Float64, a turning mill with lifters, friction and events: positions, springs, energies
-    and collision events of the two agree to round-off (only the order of the sums differs)."""
+    and collision events of the half list (or of the full list's rows split over lanes,
+    ``pair_list="lanes"``) and the full list agree to round-off (only the order of the sums
+    differs)."""
     steps = 3000
-    half, full = _turned(dim, "half", steps), _turned(dim, "full", steps)
+    half, full = _turned(dim, other, steps), _turned(dim, "full", steps)
+    if other == "lanes":
+        assert half.launch_counts["rows"] == steps and half.features.row_lanes > 1
     for a, b in zip(half.state_numpy(), full.state_numpy()):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, np.abs(b).max()))
     sh, sf = half.pair_springs(), full.pair_springs()

@@ -17,7 +17,7 @@ from collections import Counter
 import numpy as np
 import warp as wp
 
-from warpmill.kernels.ball_ball import make_pair_kernel
+from warpmill.kernels.ball_ball import ROW_LANES, make_pair_kernel, make_row_pass
 from warpmill.kernels.features import Features
 from warpmill.kernels.neighbors import make_neighbor_kernels
 from warpmill.kernels.step import make_step_kernel
@@ -80,7 +80,11 @@ class Simulation(ReadOut, FlagLooks, Launches):
     rebuilt without the lowered trigger's extra rebuilds), ``steps_per_launch`` (CPU, half
     list: the most steps one launch makes; default ``SMALL_MILL_STEPS`` on one thread below
     ``SMALL_MILL_BALLS`` balls, else ``STEPS_PER_LAUNCH``; 1 launches the pair pass and the
-    step kernel once a step from Python, the oracle of the tests).
+    step kernel once a step from Python, the oracle of the tests), ``pair_list`` ("half":
+    each pair listed once, the CPU default; "full": each ball's row holds all its partners,
+    gathered in the step, the GPU default; "lanes": full rows split over
+    ``kernels.ball_ball.ROW_LANES`` threads each in a row pass before the step, one thread
+    only).
 
     ``warpmill.Simulation`` is this class.  Build the engine, step it yourself, read the
     state as numpy arrays (``warpmill.run`` does this with sampling, frames and the power
@@ -132,9 +136,10 @@ class Simulation(ReadOut, FlagLooks, Launches):
         self.device = wp.get_device(device or self.scenes[0].run.device)
         if pair_list is None:
             pair_list = "half" if self.device.is_cpu else "full"
-        if pair_list not in ("half", "full"):
-            raise ValueError(f"pair_list = {pair_list!r}: allowed 'half', 'full'")
+        if pair_list not in ("half", "full", "lanes"):
+            raise ValueError(f"pair_list = {pair_list!r}: allowed 'half', 'full', 'lanes'")
         off["half_list"] = pair_list == "half"
+        off["row_lanes"] = ROW_LANES if pair_list == "lanes" else 0
         self.features: Features = dataclasses.replace(m.features, **off)
         self.float_t = self.features.float_t
         self.vec3 = self.features.vec3
@@ -147,6 +152,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
         elif threads == 0:
             threads = 2 if (n >= TWO_THREAD_MIN_BALLS and (os.cpu_count() or 1) >= 2) else 1
         self.threads = int(threads)
+        if pair_list == "lanes" and self.threads != 1:
+            raise ValueError(f"pair_list = 'lanes' runs on one thread (threads = {self.threads} given)")
         self.split = Split(self.threads, n)
         """Where two CPU threads split the balls (warpmill/threads.py)."""
         self.n_active = n
@@ -190,8 +197,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
         self.acc, self._flags = st.new_accumulators(T, ft, n, dev)
         """Accumulators, flags and the ended-event buffer (Accumulators)."""
         self.half_list = self.features.half_list
-        self.sums = st.new_pair_sums(T, v3, n, self.half_list, dev)
-        """The half list's pair sums (PairSums)."""
+        self.sums = st.new_pair_sums(T, v3, n, 2 if self.half_list else self.features.row_lanes, dev)
+        """The pair sums of a half list's pair pass or a full list's row pass (PairSums)."""
         self._set_pair_order(n)
         self.drain_every = DRAIN_EVERY
         self.event_log = EventLog(self)
@@ -206,6 +213,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
         self.k_grid_points, self.k_build_grid, self.k_build_brute = make_neighbor_kernels(self.features)
         self.k_step = make_step_kernel(self.features)
         self.k_pairs = make_pair_kernel(self.features) if (self.half_list and self.features.ball_ball) else None
+        self.k_rows = make_row_pass(self.features) if (self.features.row_lanes and self.features.ball_ball) else None
+        """The row pass of a full list split over lanes (``pair_list="lanes"``), before each step."""
         self.k_thread = make_thread_step_kernel(self.features) if (self.k_pairs and self.threads == 2) else None
         """Two CPU threads on a half list: one launch a step each, meeting inside it (two_threads.py);
         one thread without graphs builds it at its first step (``_solo_step``)."""
@@ -407,6 +416,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
                 self.launch_counts["step"] += k
                 if self.k_pairs is not None:
                     self.launch_counts["pairs"] += k
+                if self.k_rows is not None:
+                    self.launch_counts["rows"] += k
                 self.graph_replays += 1
                 self.graph_steps += k
                 if k % 2:
@@ -424,6 +435,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
                     # (a graph run's first step is a plain launch of each kernel: loaded before a capture)
                     k = self._solo_step(lst, most, int(eager))
                 else:
+                    if self.k_rows is not None:
+                        self._rows_launch(lst)
                     if self.k_pairs is not None:
                         self.split.run(lambda off, cnt, slot: self._pair_launch(lst, off, cnt, slot), self.k_pairs,
                                        at=self.pair_at)

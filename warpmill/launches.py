@@ -109,6 +109,14 @@ class Launches:
         self._recorded("pairs", self.k_pairs, self._pair_inputs(lst, off, slot, self.state),
                        ("pairs", id(self.state), lst, slot), off, cnt)
 
+    def _rows_launch(self, lst: int):
+        """The row pass (``pair_list="lanes"``) over the active balls, from the current State."""
+        self._recorded("rows", self.k_rows, self._rows_inputs(lst, self.state), ("rows", id(self.state), lst),
+                       0, self.features.row_lanes * self.n_active)
+
+    def _rows_inputs(self, lst, s_in):
+        return [0, 0, self.dmodel, s_in, self.lists[lst], self.acc, self.sums]
+
     def _step_inputs(self, lst, off, slot, s_in, s_out):
         return [off, slot, self.float_t(self.trigger), self.dmodel, s_in, self.lists[lst], self.walls,
                 self.acc, s_out, self.sums]
@@ -128,6 +136,9 @@ class Launches:
             try:
                 with streams.capture_guard(self.device), wp.ScopedCapture(device=self.device) as cap:
                     for _ in range(n_steps):
+                        if self.k_rows is not None:
+                            wp.launch(self.k_rows, dim=self.features.row_lanes * n, device=self.device,
+                                      block_dim=self.block_dim, inputs=self._rows_inputs(self.nlist, a))
                         if self.k_pairs is not None:
                             wp.launch(self.k_pairs, dim=n, device=self.device, block_dim=self.block_dim,
                                       inputs=self._pair_inputs(self.nlist, 0, 0, a))

@@ -89,6 +89,10 @@ class ReadOut:
         if self.half_list:  # the pair sums (two parts): written by the pair pass, read and cleared by the step
             read += 2 * 3 * v3
             write += 2 * 2 * 3 * v3
+        elif self.features.row_lanes:  # a row pass's L parts: written by it, read by the step; each lane reads ball i
+            lanes = self.features.row_lanes
+            read += lanes * 3 * v3 + (lanes - 1) * (3 * v3 + model)
+            write += lanes * 3 * v3
         return read + write
 
     def kernel_report(self) -> dict:
@@ -177,6 +181,10 @@ class ReadOut:
         if self.k_pairs is not None:
             inputs = self._pair_inputs(lst, 0, 0, self.state)
             times["pairs"] = best(lambda: wp.launch(self.k_pairs, dim=n, device=self.device, inputs=inputs), repeats)
+        if self.k_rows is not None:
+            inputs = self._rows_inputs(lst, self.state)
+            dim = self.features.row_lanes * n
+            times["rows"] = best(lambda: wp.launch(self.k_rows, dim=dim, device=self.device, inputs=inputs), repeats)
         inputs = self._step_inputs(lst, 0, 0, self.state, self.state_next)
         times["step"] = best(lambda: wp.launch(self.k_step, dim=n, device=self.device, inputs=inputs), repeats)
         times["neighbor_build"] = best(self.build_neighbors, max(1, repeats // 10))

@@ -111,10 +111,11 @@ def new_accumulators(T: Types, float_t, n: int, device):
     return acc, flags
 
 
-def new_pair_sums(T: Types, vec3, n: int, half_list: bool, device):
-    """The pair pass's sums (two parts of n balls; (2, 1), never read, for a full list)."""
+def new_pair_sums(T: Types, vec3, n: int, parts: int, device):
+    """The pair sums: ``parts`` parts of n balls (2 for a half list's pair pass, L for a full
+    list's row pass over L lanes); (1, 1), never read, for a full list gathered in the step."""
     sums = T.PairSums()
-    shape = (2, n if half_list else 1)
+    shape = (parts, n) if parts else (1, 1)
     sums.force = wp.zeros(shape, dtype=vec3, device=device)
     sums.torque = wp.zeros(shape, dtype=vec3, device=device)
     sums.energy = wp.zeros(shape, dtype=vec3, device=device)
