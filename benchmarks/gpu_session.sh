@@ -8,6 +8,8 @@
 #   quickstudy[:S]   the same with --quick
 #   sidestudy[:S]    the full study with 6 batches side by side (WARPMILL_SWEEP_GPU_STREAMS=6)
 #   bench[:S]        `warpmill bench --device cuda:0 --big` (JSON and PNG into $OUT)
+#   lanes[:S]        benchmarks/gpu_lanes.py: the full list gathered in the step against split
+#                    over lanes (pair_list="full" / "lanes") on the study's 10 and 30 mm batches
 source benchmarks/gpu_setup.sh >/dev/null 2>&1
 set +e
 R=$PWD
@@ -35,6 +37,8 @@ for part in "$@"; do
     study) study "$lim" "" ;;
     quickstudy) study "$lim" "--quick" ;;
     sidestudy) WARPMILL_SWEEP_GPU_STREAMS=6 study "$lim" "" ;;
+    lanes) timeout "$lim" python3 "$R/benchmarks/gpu_lanes.py" --rounds 2 > "$OUT/lanes.log" 2>&1; echo "rc $?"
+           grep -v "^Warp\|^ " "$OUT/lanes.log" | tail -12 ;;
     bench) timeout "$lim" python3 -c "import sys; from warpmill.cli import main; sys.exit(main(sys.argv[1:]))" \
              bench --device cuda:0 --big --json "$OUT/bench_gpu.json" --plot "$OUT/bench_gpu.png" \
              > "$OUT/bench_gpu.log" 2>&1; echo "rc $?"; grep -v "^  (settled" "$OUT/bench_gpu.log" | tail -40 ;;
