@@ -48,6 +48,7 @@ def test_bench_cli_json_and_plot(monkeypatch, tmp_path):
     ph = row["phases_us_per_step"]
     assert 0 <= ph["neighbor_build"] <= row["us_per_step"]
     assert row["bytes_per_ball"] > 100 and row["memory_bytes"]["total"] == row["bytes_per_ball"] * 30
+    assert row["device_pool_bytes"] is None  # measured only in a GPU's memory pool
     assert res["machine"]["warp"] and res["command"]
     assert png.stat().st_size > 1000
 

@@ -162,15 +162,22 @@ def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: i
               compile_out: tuple = ()) -> dict:
     """Time ``steps`` steps of the turning mill from the settled charge, per phase
     (``compile_out``: terms left out of the kernels, to time what they cost)."""
+    import warp as wp
+
     from .engine import Simulation
     from .run import Probe
 
+    dev = wp.get_device(device)
+    pool = dev.is_cuda and wp.is_mempool_enabled(dev)
+    pool0 = wp.get_mempool_used_mem_current(dev) if pool else 0
     sim = Simulation(scenes, positions=charge_positions(charge), velocities=charge["v"], spins=charge["w"], threads=threads,
                      overlaps="allow", device=device, compile_out=compile_out)
     sim.set_omega([s.omega() for s in scenes])
     sim.set_liner_angle(charge["theta"])
     sim.step(WARM_STEPS)
     _sync(sim)
+    # what the device's memory pool holds for this simulation, measured (None off a GPU pool)
+    pool_bytes = int(wp.get_mempool_used_mem_current(dev) - pool0) if pool else None
     timers = Counter()
     build = sim.build_neighbors
 
@@ -205,7 +212,7 @@ def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: i
                                    "neighbor_build": 1e6 * timers["neighbor_build"] / steps,
                                    "probe_sample_us_each": 1e6 * sample_s},
             "kernel": sim.features.label(), "dt_s": sim.dt, "graphs": sim.graphs,
-            "bytes_per_ball": memory["per_ball"], "memory_bytes": memory,
+            "bytes_per_ball": memory["per_ball"], "memory_bytes": memory, "device_pool_bytes": pool_bytes,
             "traffic_bytes_per_ball_step": traffic}
 
 
@@ -310,7 +317,9 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
             log(f"  threads={r['threads']} balls={r['balls']:8d} {r['particle_steps_per_s']:.3e} particle-steps/s "
                 f"{r['us_per_step']:9.1f} us/step {r['ns_per_ball_step']:7.1f} ns/ball-step "
                 f"(rebuild {r['phases_us_per_step']['neighbor_build']:.1f} us/step, {r['rebuilds']} rebuilds, "
-                f"{r['bytes_per_ball']:.0f} B/ball, {r['traffic_bytes_per_ball_step']:.0f} B moved a ball-step"
+                f"{r['bytes_per_ball']:.0f} B/ball"
+                + (f" ({r['device_pool_bytes'] / r['balls']:.0f} in the device pool)" if r["device_pool_bytes"] else "")
+                + f", {r['traffic_bytes_per_ball_step']:.0f} B moved a ball-step"
                 + (f", x{r['times_memory_floor']:.1f} the memory floor" if bandwidth else "") + ")")
     terms = []
     if not groups or "terms" in groups:
