@@ -31,8 +31,9 @@ from .types import make_types
 
 @functools.cache
 def make_pair_funcs(feat: Features):
-    """(pair_law, pair_touched, pair_apart, separation): the physics and bookkeeping of one
-    pair, shared by the gather of a full list and the pair pass of a half list."""
+    """row_entry: the physics and bookkeeping of one pair of a list row (``pair_law``,
+    ``pair_touched``, ``pair_apart``, ``separation``), shared by the gather of a full list, its
+    row pass over lanes and the pair pass of a half list."""
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
@@ -114,7 +115,39 @@ def make_pair_funcs(feat: Features):
         rj = model.radius[j]
         return d, wp.dot(d, d), rj, ri + rj
 
-    return pair_law, pair_touched, pair_apart, separation
+    moment = common.moment
+
+    @wp.func
+    def row_entry(i: int, k: int, w: int, xi: vec3, vi: vec3, wi: vec3, ri: float_t, mi: float_t, period: float_t,
+                  mat: T.Material, model: T.Model, state_in: T.State, nlist: T.NeighborList,
+                  acc_out: T.Accumulators, flag_slot: int, t_now: wp.float64):
+        """Column k of ball i's row, with its bookkeeping (spring, event): (j, touching, the force
+        on ball i, its moment about ball i's centre, ball j's lever arm, and ball i's half of the
+        energies: normal and tangential dissipation, elastic; apart: the lost spring's half)."""
+        half = float_t(0.5)
+        zero = float_t(0.0)
+        zero3 = vec3(zero, zero, zero)
+        j = nlist.nbr[i, k]
+        d, dist2, rj, rsum = separation(xi, ri, j, period, model, state_in)
+        touching = False
+        force = zero3
+        torque = zero3
+        arm_j = zero3
+        e = zero3
+        if dist2 < rsum * rsum and dist2 > zero:
+            out, arm_i, arm_j, vn, m_eff = pair_law(d, dist2, rsum, ri, rj, vi, wi, mi, state_in.vc[j],
+                                                    state_in.wc[j], model.mass[j], nlist.hist[i, k], mat, model.dt)
+            touching = True
+            force = out.force
+            torque = moment(arm_i, out.force)
+            e = vec3(half * out.diss_n, half * out.diss_t, half * out.energy)
+            pair_touched(i, j, k, nlist, out.hist, out.diss_n, out.diss_t, half * m_eff * vn * vn, t_now)
+        else:
+            leftover = pair_apart(i, j, k, w, nlist, mat.k_s, acc_out, flag_slot, t_now)
+            e = vec3(zero, half * leftover, zero)
+        return j, touching, force, torque, arm_j, e
+
+    return row_entry
 
 
 @functools.cache
@@ -125,8 +158,8 @@ def make_ball_ball(feat: Features):
     vec3 = feat.vec3
     T = make_types(feat)
     common = make_common(feat)
-    Accum, add = common.Accum, common.add
-    pair_law, pair_touched, pair_apart, separation = make_pair_funcs(feat)
+    Accum = common.Accum
+    row_entry = make_pair_funcs(feat)
 
     @wp.func
     def ball_ball(
@@ -149,22 +182,16 @@ def make_ball_ball(feat: Features):
     ) -> Accum:
         """Ball i's contacts with the balls of its list row (``vi``, ``wi``: its contact
         velocities; a partner's are ``state_in.vc``, ``state_in.wc``)."""
-        half = float_t(0.5)
-        zero = float_t(0.0)
-        dt = model.dt
         count = wp.min(nlist.count[i], nlist.nbr.shape[1])
         for k in range(count):
-            j = nlist.nbr[i, k]
-            d, dist2, rj, rsum = separation(xi, ri, j, period, model, state_in)
-            if dist2 < rsum * rsum and dist2 > zero:
-                out, arm_i, _arm_j, vn, m_eff = pair_law(d, dist2, rsum, ri, rj, vi, wi, mi, state_in.vc[j],
-                                                         state_in.wc[j], model.mass[j], nlist.hist[i, k], mat, dt)
-                acc = add(acc, out, arm_i, half)
-                pair_touched(i, j, k, nlist, out.hist, out.diss_n, out.diss_t, half * m_eff * vn * vn, t_now)
-            else:
-                leftover = pair_apart(i, j, k, w, nlist, mat.k_s, acc_out, flag_slot, t_now)
-                if leftover > zero:
-                    acc.diss_t = acc.diss_t + half * leftover
+            _j, touching, force, torque, _arm_j, e = row_entry(i, k, w, xi, vi, wi, ri, mi, period, mat, model,
+                                                               state_in, nlist, acc_out, flag_slot, t_now)
+            if touching:
+                acc.force = acc.force + force
+                acc.torque = acc.torque + torque
+            acc.diss_n = acc.diss_n + e[0]
+            acc.diss_t = acc.diss_t + e[1]
+            acc.energy = acc.energy + e[2]
         return acc
 
     return ball_ball
@@ -186,8 +213,7 @@ def make_row_pass(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    pair_law, pair_touched, pair_apart, separation = make_pair_funcs(feat)
-    moment = make_common(feat).moment
+    row_entry = make_pair_funcs(feat)
     lanes = feat.row_lanes
 
     @wp.kernel(module="unique")
@@ -203,7 +229,6 @@ def make_row_pass(feat: Features):
         tid = wp.tid()
         i = offset + tid // lanes
         lane = tid % lanes
-        half = float_t(0.5)
         zero = float_t(0.0)
         dt = model.dt
         t_now = wp.float64(dt) * wp.float64(state_in.clock[0])
@@ -220,19 +245,12 @@ def make_row_pass(feat: Features):
         e_i = vec3(zero, zero, zero)
         count = wp.min(nlist.count[i], nlist.nbr.shape[1])
         for k in range(lane, count, lanes):
-            j = nlist.nbr[i, k]
-            d, dist2, rj, rsum = separation(xi, ri, j, period, model, state_in)
-            if dist2 < rsum * rsum and dist2 > zero:
-                out, arm_i, _arm_j, vn, m_eff = pair_law(d, dist2, rsum, ri, rj, vi, wi, mi, state_in.vc[j],
-                                                         state_in.wc[j], model.mass[j], nlist.hist[i, k], mat, dt)
-                f_i = f_i + out.force
-                t_i = t_i + moment(arm_i, out.force)
-                e_i = e_i + vec3(half * out.diss_n, half * out.diss_t, half * out.energy)
-                pair_touched(i, j, k, nlist, out.hist, out.diss_n, out.diss_t, half * m_eff * vn * vn, t_now)
-            else:
-                leftover = pair_apart(i, j, k, w, nlist, mat.k_s, acc_out, flag_slot, t_now)
-                if leftover > zero:
-                    e_i = e_i + vec3(zero, half * leftover, zero)
+            _j, touching, force, torque, _arm_j, e = row_entry(i, k, w, xi, vi, wi, ri, mi, period, mat, model,
+                                                               state_in, nlist, acc_out, flag_slot, t_now)
+            if touching:
+                f_i = f_i + force
+                t_i = t_i + torque
+            e_i = e_i + e
         sums.force[lane, i] = f_i
         sums.torque[lane, i] = t_i
         sums.energy[lane, i] = e_i
@@ -254,7 +272,7 @@ def make_pair_pass(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    pair_law, pair_touched, pair_apart, separation = make_pair_funcs(feat)
+    row_entry = make_pair_funcs(feat)
     moment = make_common(feat).moment
 
     @wp.func
@@ -270,7 +288,6 @@ def make_pair_pass(feat: Features):
     ):
         """The pairs of ball i's row, each added to both balls."""
         part = model.pair_part[i]
-        half = float_t(0.5)
         zero = float_t(0.0)
         dt = model.dt
         t_now = wp.float64(dt) * wp.float64(step_index)
@@ -287,25 +304,18 @@ def make_pair_pass(feat: Features):
         e_i = vec3(zero, zero, zero)
         count = wp.min(nlist.count[i], nlist.nbr.shape[1])
         for k in range(count):
-            j = nlist.nbr[i, k]
-            d, dist2, rj, rsum = separation(xi, ri, j, period, model, state_in)
-            if dist2 < rsum * rsum and dist2 > zero:
-                out, arm_i, arm_j, vn, m_eff = pair_law(d, dist2, rsum, ri, rj, vi, wi, mi, state_in.vc[j],
-                                                        state_in.wc[j], model.mass[j], nlist.hist[i, k], mat, dt)
-                e = vec3(half * out.diss_n, half * out.diss_t, half * out.energy)
-                f_i = f_i + out.force
-                t_i = t_i + moment(arm_i, out.force)
+            j, touching, force, torque, arm_j, e = row_entry(i, k, w, xi, vi, wi, ri, mi, period, mat, model,
+                                                             state_in, nlist, acc_out, flag_slot, t_now)
+            if touching:
+                f_i = f_i + force
+                t_i = t_i + torque
                 e_i = e_i + e
-                sums.force[part, j] = sums.force[part, j] - out.force
-                sums.torque[part, j] = sums.torque[part, j] + moment(arm_j, -out.force)
+                sums.force[part, j] = sums.force[part, j] - force
+                sums.torque[part, j] = sums.torque[part, j] + moment(arm_j, -force)
                 sums.energy[part, j] = sums.energy[part, j] + e
-                pair_touched(i, j, k, nlist, out.hist, out.diss_n, out.diss_t, half * m_eff * vn * vn, t_now)
-            else:
-                leftover = pair_apart(i, j, k, w, nlist, mat.k_s, acc_out, flag_slot, t_now)
-                if leftover > zero:
-                    e = vec3(zero, half * leftover, zero)
-                    e_i = e_i + e
-                    sums.energy[part, j] = sums.energy[part, j] + e
+            elif e[1] > zero:  # a lost spring
+                e_i = e_i + e
+                sums.energy[part, j] = sums.energy[part, j] + e
         sums.force[part, i] = sums.force[part, i] + f_i
         sums.torque[part, i] = sums.torque[part, i] + t_i
         sums.energy[part, i] = sums.energy[part, i] + e_i

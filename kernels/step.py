@@ -69,28 +69,22 @@ def make_step_funcs(feat: Features):
         vc = state_in.vc[i]
         wc = state_in.wc[i]
         acc = f.new_accum(model.gravity * mi)
-        if wp.static(feat.ball_ball and feat.half_list):
-            # the pair pass added this ball's pairs up (part 0, then part 1); clear for the next step
+        if wp.static(feat.ball_ball and (feat.half_list or feat.row_lanes > 0)):
+            # a pass before the step added this ball's pairs up in parts: a half list's pair pass
+            # (2 parts, cleared here for the next step), a full list's row pass (row_lanes parts,
+            # each rewritten every step)
             zero3 = vec3(float_t(0.0), float_t(0.0), float_t(0.0))
-            for part in range(2):
+            for part in range(wp.static(2 if feat.half_list else feat.row_lanes)):
                 acc.force = acc.force + sums.force[part, i]
                 acc.torque = acc.torque + sums.torque[part, i]
                 e = sums.energy[part, i]
                 acc.diss_n = acc.diss_n + e[0]
                 acc.diss_t = acc.diss_t + e[1]
                 acc.energy = acc.energy + e[2]
-                sums.force[part, i] = zero3
-                sums.torque[part, i] = zero3
-                sums.energy[part, i] = zero3
-        if wp.static(feat.ball_ball and feat.row_lanes > 0):
-            # the row pass wrote this ball's row in row_lanes parts (each part is rewritten every step)
-            for part in range(wp.static(feat.row_lanes)):
-                acc.force = acc.force + sums.force[part, i]
-                acc.torque = acc.torque + sums.torque[part, i]
-                e = sums.energy[part, i]
-                acc.diss_n = acc.diss_n + e[0]
-                acc.diss_t = acc.diss_t + e[1]
-                acc.energy = acc.energy + e[2]
+                if wp.static(feat.half_list):
+                    sums.force[part, i] = zero3
+                    sums.torque[part, i] = zero3
+                    sums.energy[part, i] = zero3
         if wp.static(feat.ball_ball and not feat.half_list and feat.row_lanes == 0):
             acc = f.ball_ball(i, w, xi, vc, wc, ri, mi, period, model.material[w * 2 + PAIR_BALL_BALL], model,
                               state_in, nlist, acc_out, flag_slot, t_now, acc)
