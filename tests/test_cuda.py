@@ -52,6 +52,25 @@ def test_cuda_row_pass_over_lanes_equals_the_gather(dim):
     assert len(ea) == len(eb) > 0
 
 
+@pytest.mark.parametrize("pair_list", ["full", "lanes"])
+def test_cuda_device_loop_equals_looks_every_two_steps(pair_list):
+    """On the GPU the device loop runs as one graph with a conditional node: the same steps and
+    rebuilds as launches that look at the flags every two steps with its trigger, bit for bit."""
+    from helpers import assert_same_run
+
+    s = scene("slab", **{"run.device": "cuda:0", "run.events": True})
+    a = Simulation(s, pair_list=pair_list, device_loop=True)
+    b = Simulation(s, pair_list=pair_list, graphs=False)
+    for sim in (a, b):
+        b.check_every, b.trigger = a.check_every, a.trigger
+        sim.step(1000)
+        sim.set_omega(s.omega())
+        b.check_every, b.trigger = a.check_every, a.trigger
+        sim.step(1200)
+    assert a.graph_replays > 0 and a.n_rebuilds == b.n_rebuilds > 3
+    assert_same_run(a, b)
+
+
 @pytest.mark.parametrize("e", [0.1, 0.4, 0.9])
 def test_cuda_head_on_restitution_and_contact_time(e):
     """On the GPU: restitution e and contact time t_c = pi / (omega_n sqrt(1 - zeta^2)),

@@ -84,7 +84,10 @@ class Simulation(ReadOut, FlagLooks, Launches):
     each pair listed once, the CPU default; "full": each ball's row holds all its partners,
     gathered in the step, the GPU default; "lanes": full rows split over
     ``kernels.ball_ball.ROW_LANES`` threads each in a row pass before the step, one thread
-    only).
+    only), ``device_loop`` (one thread: the device repeats pairs of steps, a GPU in one graph
+    with a conditional node, until a flag asks the host for a rebuild, slot growth or a drain,
+    so the host waits once per such stop instead of every K steps; the trigger is lowered by two
+    steps' travel; default off until measured on a GPU).
 
     ``warpmill.Simulation`` is this class.  Build the engine, step it yourself, read the
     state as numpy arrays (``warpmill.run`` does this with sampling, frames and the power
@@ -122,6 +125,7 @@ class Simulation(ReadOut, FlagLooks, Launches):
         pair_list: str | None = None,
         pipeline: bool | None = None,
         steps_per_launch: int | None = None,
+        device_loop: bool = False,
     ):
         init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -252,6 +256,18 @@ class Simulation(ReadOut, FlagLooks, Launches):
             raise ValueError("graphs=True needs lazy_flags (the flags are looked at once per graph)")
         self.graphs = bool(graphs) and self.threads == 1
         """Steps between flag checks run as one recorded graph (one thread only)."""
+        self.device_loop = bool(device_loop)
+        """The device repeats pairs of steps until a flag asks the host for work (``kernels/loop.py``)."""
+        self._loop_graphs = True
+        """Whether a GPU's device loop runs as a graph (off after a failed capture)."""
+        if self.device_loop:
+            if self.threads != 1:
+                raise ValueError(f"device_loop=True runs on one thread (threads = {self.threads} given)")
+            if pipeline:
+                raise ValueError("device_loop=True looks at the flags on the device: no pipelined look")
+            pipeline = False
+            self.graphs = False  # its own graph (``_loop_run``), not the K-step graphs
+            self.steps_per_launch = 1
         if pipeline is None:
             pipeline = PIPELINE_DEFAULT and (not cpu) and self.lazy_flags
         if pipeline and not self.lazy_flags:
@@ -266,10 +282,12 @@ class Simulation(ReadOut, FlagLooks, Launches):
         self.graph_replays = 0
         self.graph_steps = 0
         """Steps run inside replayed graphs (the rest were launched one by one)."""
-        n_flags = sum(len(a) for a in self._flag_arrays())
+        n_flags = self._flags.shape[0]
         if not cpu:  # the flags and event counts come back in one wait to pinned host memory
             self._flags_host = wp.zeros(n_flags, dtype=wp.int32, device="cpu", pinned=True)
             self._flags_np = self._flags_host.numpy()
+            self._loop_host = wp.zeros(3, dtype=wp.int32, device="cpu", pinned=True)
+            """The device loop's control words as the host sets them before a replay."""
         # two more such buffers for the pipeline's looks (``_post_check``), with their events
         self._ck_host = [wp.zeros(n_flags, dtype=wp.int32, device="cpu", pinned=not cpu) for _ in range(2)]
         self._ck_events = [None if cpu else wp.Event(dev) for _ in range(2)]
@@ -405,6 +423,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
 
     def step(self, n_steps: int = 1):
         """Advance n_steps time steps."""
+        if self.device_loop:
+            return self._loop_steps(n_steps)
         done = 0
         while done < n_steps:
             # a graph of the steps to the next flag check (or the end of this call); only

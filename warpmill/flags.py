@@ -18,6 +18,9 @@ import warp as wp
 
 from . import streams
 
+LOOP_STEPS = 2
+"""Steps a device loop makes between two of its looks at the flags (``Simulation(device_loop=True)``)."""
+
 
 DRAIN_EVERY = 8
 """The ended-event buffer holds what the slots can end in this many steps at least (and in
@@ -35,14 +38,17 @@ class FlagLooks:
         host from waiting on the device each step.  Then the kernel's rebuild trigger
         is lowered from skin/2 to skin/2 - K v_b dt, with v_b = 1.5 x the fastest physical
         speed in the mill (liner tip speed + free fall across the diameter; the guards
-        stop a run at 3x): no ball can cross the remaining margin between two looks."""
+        stop a run at 3x): no ball can cross the remaining margin between two looks.  A
+        device loop looks on the device after every LOOP_STEPS steps (K = LOOP_STEPS)."""
         m = self.model
         k = 1
-        if self.lazy_flags:
-            g = -m.gravity[1]
-            r_out = max(gm.outer_radius for gm in m.liners)
-            w_max = max(float(np.max(np.abs(self.omega_np))), max(abs(s.omega()) for s in self.scenes))
-            v_b = 1.5 * (w_max * r_out + math.sqrt(4 * g * r_out) + 1e-3)
+        if self.device_loop:
+            # the device looks after each pair of steps (kernels/loop.py): a ball may make the
+            # second step of the pair after it crossed the trigger
+            k = LOOP_STEPS
+            self.trigger = 0.5 * m.skin - k * self._fastest_speed() * self.dt
+        elif self.lazy_flags:
+            v_b = self._fastest_speed()
             # a pipelined look acts one interval late: the margin covers two intervals
             lag = 2 if self.pipeline else 1
             k = int(max(1, min(64, 0.25 * m.skin / (lag * v_b * self.dt))))
@@ -54,6 +60,15 @@ class FlagLooks:
             self.drain_every = max(DRAIN_EVERY, k)
             self._size_event_buffer()
         self._forget_launches()
+
+    def _fastest_speed(self) -> float:
+        """v_b = 1.5 x the fastest physical speed in the mill (liner tip speed + free fall
+        across the diameter; the guards stop a run at 3x) [m/s]."""
+        m = self.model
+        g = -m.gravity[1]
+        r_out = max(gm.outer_radius for gm in m.liners)
+        w_max = max(float(np.max(np.abs(self.omega_np))), max(abs(s.omega()) for s in self.scenes))
+        return 1.5 * (w_max * r_out + math.sqrt(4 * g * r_out) + 1e-3)
 
     def _post_check(self):
         """Pipelined look at the flags: queue their copy (for the interval just queued) and

@@ -13,6 +13,7 @@ import numpy as np
 import warp as wp
 
 from warpmill.kernels.events import Event, EventState
+from warpmill.kernels.loop import FLAG_WORDS
 from warpmill.kernels.types import Types
 
 NEIGHBOR_CAPACITY = {2: 8, 3: 16}
@@ -95,11 +96,12 @@ def grow_wall_contacts(walls, slots: int, vec3, events: bool):
 
 
 def new_accumulators(T: Types, float_t, n: int, device):
-    """The accumulators, and the one int32 array (six words) that holds their flags: the
-    rebuild flags, the slot-overflow flags and the event buffer's fill (two thread slots each)
-    are views of it, so the host reads all three in one copy (``FlagLooks``)."""
+    """The accumulators, and the one int32 array that holds their flags: the rebuild flags,
+    the slot-overflow flags and the event buffer's fill (two thread slots each) are views of
+    it, so the host reads all three in one copy (``FlagLooks``), with the device loop's control
+    words behind them (``kernels/loop.py``)."""
     acc = T.Accumulators()
-    flags = wp.zeros(6, dtype=wp.int32, device=device)
+    flags = wp.zeros(FLAG_WORDS, dtype=wp.int32, device=device)
     acc.torque = wp.zeros(n, dtype=wp.float64, device=device)
     acc.diss_n = wp.zeros(n, dtype=wp.float64, device=device)
     acc.diss_t = wp.zeros(n, dtype=wp.float64, device=device)
