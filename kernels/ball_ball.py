@@ -147,7 +147,15 @@ def make_pair_funcs(feat: Features):
             e = vec3(zero, half * leftover, zero)
         return j, touching, force, torque, arm_j, e
 
-    return row_entry
+    @wp.func
+    def row_ball(i: int, model: T.Model, state_in: T.State):
+        """Ball i as its row's pairs see it: (world, ball-ball material, position, contact
+        velocity and spin, radius, mass, periodic length)."""
+        w = model.ball_world[i]
+        return (w, model.material[w * 2 + PAIR_BALL_BALL], state_in.x[i], state_in.vc[i], state_in.wc[i],
+                model.radius[i], model.mass[i], model.world_length[w])
+
+    return row_ball, row_entry
 
 
 @functools.cache
@@ -159,7 +167,7 @@ def make_ball_ball(feat: Features):
     T = make_types(feat)
     common = make_common(feat)
     Accum = common.Accum
-    row_entry = make_pair_funcs(feat)
+    _row_ball, row_entry = make_pair_funcs(feat)
 
     @wp.func
     def ball_ball(
@@ -213,7 +221,7 @@ def make_row_pass(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    row_entry = make_pair_funcs(feat)
+    row_ball, row_entry = make_pair_funcs(feat)
     lanes = feat.row_lanes
 
     @wp.kernel(module="unique")
@@ -230,16 +238,8 @@ def make_row_pass(feat: Features):
         i = offset + tid // lanes
         lane = tid % lanes
         zero = float_t(0.0)
-        dt = model.dt
-        t_now = wp.float64(dt) * wp.float64(state_in.clock[0])
-        w = model.ball_world[i]
-        mat = model.material[w * 2 + PAIR_BALL_BALL]
-        xi = state_in.x[i]
-        vi = state_in.vc[i]
-        wi = state_in.wc[i]
-        ri = model.radius[i]
-        mi = model.mass[i]
-        period = model.world_length[w]
+        t_now = wp.float64(model.dt) * wp.float64(state_in.clock[0])
+        w, mat, xi, vi, wi, ri, mi, period = row_ball(i, model, state_in)
         f_i = vec3(zero, zero, zero)
         t_i = vec3(zero, zero, zero)
         e_i = vec3(zero, zero, zero)
@@ -272,7 +272,7 @@ def make_pair_pass(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    row_entry = make_pair_funcs(feat)
+    row_ball, row_entry = make_pair_funcs(feat)
     moment = make_common(feat).moment
 
     @wp.func
@@ -289,16 +289,8 @@ def make_pair_pass(feat: Features):
         """The pairs of ball i's row, each added to both balls."""
         part = model.pair_part[i]
         zero = float_t(0.0)
-        dt = model.dt
-        t_now = wp.float64(dt) * wp.float64(step_index)
-        w = model.ball_world[i]
-        mat = model.material[w * 2 + PAIR_BALL_BALL]
-        xi = state_in.x[i]
-        vi = state_in.vc[i]
-        wi = state_in.wc[i]
-        ri = model.radius[i]
-        mi = model.mass[i]
-        period = model.world_length[w]
+        t_now = wp.float64(model.dt) * wp.float64(step_index)
+        w, mat, xi, vi, wi, ri, mi, period = row_ball(i, model, state_in)
         f_i = vec3(zero, zero, zero)
         t_i = vec3(zero, zero, zero)
         e_i = vec3(zero, zero, zero)
