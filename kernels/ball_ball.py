@@ -39,7 +39,6 @@ def make_pair_funcs(feat: Features):
     T = make_types(feat)
     common = make_common(feat)
     min_image, contact_law, spin_cross = common.min_image, common.contact_law, common.spin_cross
-    planar, axial = common.planar, common.axial
     ev_f = make_event_funcs()
 
     @wp.func
@@ -112,7 +111,7 @@ def make_pair_funcs(feat: Features):
     @wp.func
     def separation(xi: vec3, ri: float_t, j: int, period: float_t, model: T.Model, state_in: T.State):
         """(d = x_i - x_j at the nearest periodic image, |d|^2, r_j, r_i + r_j): the pair's test."""
-        d = planar(min_image(xi - state_in.x[j], period))
+        d = min_image(xi - state_in.x[j], period)
         rj = model.radius[j]
         return d, wp.dot(d, d), rj, ri + rj
 
@@ -136,9 +135,8 @@ def make_pair_funcs(feat: Features):
         arm_j = zero3
         e = zero3
         if dist2 < rsum * rsum and dist2 > zero:
-            out, arm_i, arm_j, vn, m_eff = pair_law(d, dist2, rsum, ri, rj, vi, wi, mi, planar(state_in.vc[j]),
-                                                    axial(state_in.wc[j]), model.mass[j], planar(nlist.hist[i, k]),
-                                                    mat, model.dt)
+            out, arm_i, arm_j, vn, m_eff = pair_law(d, dist2, rsum, ri, rj, vi, wi, mi, state_in.vc[j],
+                                                    state_in.wc[j], model.mass[j], nlist.hist[i, k], mat, model.dt)
             touching = True
             force = out.force
             torque = moment(arm_i, out.force)
@@ -154,8 +152,8 @@ def make_pair_funcs(feat: Features):
         """Ball i as its row's pairs see it: (world, ball-ball material, position, contact
         velocity and spin, radius, mass, periodic length)."""
         w = model.ball_world[i]
-        return (w, model.material[w * 2 + PAIR_BALL_BALL], planar(state_in.x[i]), planar(state_in.vc[i]),
-                axial(state_in.wc[i]), model.radius[i], model.mass[i], model.world_length[w])
+        return (w, model.material[w * 2 + PAIR_BALL_BALL], state_in.x[i], state_in.vc[i], state_in.wc[i],
+                model.radius[i], model.mass[i], model.world_length[w])
 
     return row_ball, row_entry
 

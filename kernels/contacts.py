@@ -48,8 +48,6 @@ class Common(NamedTuple):
     contact_law: object
     spin_cross: object
     moment: object
-    planar: object
-    axial: object
 
 
 @functools.cache
@@ -117,22 +115,6 @@ def make_common(feat: Features) -> Common:
         return acc
 
     @wp.func
-    def planar(a: vec3) -> vec3:
-        """A position, velocity, force or spring as a contact uses it: in 2D its z is zero, and
-        saying so lets the compiler drop the z arithmetic of the law (a 3D vector as it is)."""
-        if wp.static(feat.dim == 2):
-            return vec3(a[0], a[1], float_t(0.0))
-        return a
-
-    @wp.func
-    def axial(w: vec3) -> vec3:
-        """A spin as a contact uses it: in 2D along z alone (a 3D spin as it is)."""
-        if wp.static(feat.dim == 2):
-            zero = float_t(0.0)
-            return vec3(zero, zero, w[2])
-        return w
-
-    @wp.func
     def min_image(d: vec3, period: float_t) -> vec3:
         """Shortest periodic image of a separation along z."""
         if wp.static(feat.periodic):
@@ -140,7 +122,7 @@ def make_common(feat: Features) -> Common:
             return vec3(d[0], d[1], dz)
         return d
 
-    return Common(Accum, new_accum, add, min_image, contact_law, spin_cross, moment, planar, axial)
+    return Common(Accum, new_accum, add, min_image, contact_law, spin_cross, moment)
 
 
 @functools.cache
