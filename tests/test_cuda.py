@@ -71,6 +71,21 @@ def test_cuda_device_loop_equals_looks_every_two_steps(pair_list):
     assert_same_run(a, b)
 
 
+def test_cuda_tables_stored_by_columns_run_as_by_rows():
+    """On the GPU (full list, graphs): list rows and liner slots stored column by column give
+    the row-major run bit for bit."""
+    from helpers import assert_same_run
+
+    s = scene("3d", **{"run.device": "cuda:0", "run.events": True})
+    a, b = (Simulation(s, list_layout=lay, nbr_capacity=4, liner_slots=1) for lay in ("rows", "columns"))
+    for sim in (a, b):
+        sim.step(1000)
+        sim.set_omega(s.omega())
+        sim.step(1000)
+    assert a.graph_replays > 0 and a.nbr_cap == b.nbr_cap > 4
+    assert_same_run(a, b)
+
+
 @pytest.mark.parametrize("e", [0.1, 0.4, 0.9])
 def test_cuda_head_on_restitution_and_contact_time(e):
     """On the GPU: restitution e and contact time t_c = pi / (omega_n sqrt(1 - zeta^2)),

@@ -53,3 +53,30 @@ def test_device_loop_refuses_two_threads_and_the_pipeline():
         Simulation(s, threads=2, device_loop=True)
     with pytest.raises(ValueError, match="no pipelined look"):
         Simulation(s, threads=1, lazy_flags=True, pipeline=True, device_loop=True)
+
+
+@pytest.mark.parametrize("dim,pair_list", [("2d", "half"), ("slab", "full"), ("3d", "lanes")])
+def test_tables_stored_by_columns_run_as_by_rows(dim, pair_list):
+    """``list_layout="columns"`` stores the list rows and liner slots column by column (for a
+    GPU's coalesced reads): the same run bit for bit, through row growth (a capacity of 2),
+    slot growth (1 slot, in 3D), events and a world retired."""
+    scenes = [scene(dim, **{"run.events": True, "run.seed": k, "mill.speed_percent_critical": 60 + 10 * k})
+              for k in range(2)]
+    sims = [Simulation(scenes, threads=1, pair_list=pair_list, nbr_capacity=2, liner_slots=1, list_layout=lay)
+            for lay in ("rows", "columns")]
+    assert sims[1].lists[0].nbr.is_contiguous is False and sims[0].lists[0].nbr.is_contiguous
+    for sim in sims:
+        sim.step(1200)
+        sim.set_omega([s.omega() for s in scenes])
+        sim.step(300)
+        sim.set_active_worlds(1)
+        sim.step(300)
+    a, b = sims
+    assert a.nbr_cap == b.nbr_cap > 2 and a.n_slots == b.n_slots
+    if dim == "3d":  # shell and end wall at once: the one slot grew
+        assert b.n_slots > 1
+    assert not b.lists[b.nlist].nbr.is_contiguous and not b.walls.wall_hist.is_contiguous
+    assert a.pair_springs().keys() == b.pair_springs().keys()
+    assert_same_run(a, b)
+    with pytest.raises(ValueError, match="list_layout = 'diagonal': allowed 'rows', 'columns'"):
+        Simulation(scenes[0], list_layout="diagonal")

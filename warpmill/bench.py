@@ -159,9 +159,10 @@ def _sync(sim):
 
 
 def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: int = 1, steps: int = 2000,
-              compile_out: tuple = ()) -> dict:
+              compile_out: tuple = (), engine: dict | None = None) -> dict:
     """Time ``steps`` steps of the turning mill from the settled charge, per phase
-    (``compile_out``: terms left out of the kernels, to time what they cost)."""
+    (``compile_out``: terms left out of the kernels, to time what they cost; ``engine``: more
+    Simulation options)."""
     import warp as wp
 
     from .engine import Simulation
@@ -171,7 +172,7 @@ def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: i
     pool = dev.is_cuda and wp.is_mempool_enabled(dev)
     pool0 = wp.get_mempool_used_mem_current(dev) if pool else 0
     sim = Simulation(scenes, positions=charge_positions(charge), velocities=charge["v"], spins=charge["w"], threads=threads,
-                     overlaps="allow", device=device, compile_out=compile_out)
+                     overlaps="allow", device=device, compile_out=compile_out, **(engine or {}))
     sim.set_omega([s.omega() for s in scenes])
     sim.set_liner_angle(charge["theta"])
     sim.step(WARM_STEPS)
@@ -212,6 +213,8 @@ def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: i
                                    "neighbor_build": 1e6 * timers["neighbor_build"] / steps,
                                    "probe_sample_us_each": 1e6 * sample_s},
             "kernel": sim.features.label(), "dt_s": sim.dt, "graphs": sim.graphs,
+            "engine": {"pair_list": "half" if sim.half_list else ("lanes" if sim.features.row_lanes else "full"),
+                       "device_loop": sim.device_loop, "list_layout": sim.list_layout},
             "bytes_per_ball": memory["per_ball"], "memory_bytes": memory, "device_pool_bytes": pool_bytes,
             "traffic_bytes_per_ball_step": traffic}
 
@@ -293,8 +296,9 @@ def machine() -> dict:
 
 
 def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=None, threads=None,
-              features: bool = True, log=print) -> dict:
-    """All cases of ``groups`` (default: every group) on ``device``; returns the results."""
+              features: bool = True, engine: dict | None = None, log=print) -> dict:
+    """All cases of ``groups`` (default: every group) on ``device``; returns the results.
+    ``engine``: options of the timed Simulations (pair_list, device_loop, list_layout)."""
     import warp as wp
 
     dev = wp.get_device(device)
@@ -309,7 +313,8 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
         log(f"{case.name}")
         charge = settled_charge(scenes, device, log)
         for th in thread_opts:
-            r = dict(time_case(scenes, charge, device, th, steps), case=case.name, group=case.group, **case.tags)
+            r = dict(time_case(scenes, charge, device, th, steps, engine=engine), case=case.name, group=case.group,
+                     **case.tags)
             if bandwidth:
                 r["memory_floor_ns_per_ball_step"] = 1e9 * r["traffic_bytes_per_ball_step"] / bandwidth
                 r["times_memory_floor"] = r["ns_per_ball_step"] / r["memory_floor_ns_per_ball_step"]

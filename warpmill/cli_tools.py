@@ -22,6 +22,11 @@ def add_bench_parser(sub) -> None:
     b.add_argument("--groups", nargs="+", choices=["dims", "sizes", "batch", "precision", "terms", "features"],
                    help="only these groups of cases (default: all)")
     b.add_argument("--threads", nargs="+", type=int, choices=[1, 2], help="CPU threads to time (default: 1 2)")
+    b.add_argument("--pair-list", choices=["half", "full", "lanes"],
+                   help="the engine's ball-ball list (default: half on the CPU, full on a GPU)")
+    b.add_argument("--device-loop", action="store_true", help="the device repeats steps until a flag (one thread)")
+    b.add_argument("--list-layout", choices=["rows", "columns"], default="rows",
+                   help="list rows and liner slots stored row by row (default) or column by column")
     b.add_argument("--json", "--out", dest="json", metavar="FILE", help="also write the results as JSON")
     b.add_argument("--plot", metavar="FILE.png", help="also draw particle-steps/s against balls")
     b.set_defaults(func=cmd_bench)
@@ -34,7 +39,13 @@ def cmd_bench(args) -> int:
 
     if args.steps < 10:
         return print_error("--steps must be >= 10")
-    res = run_bench(args.device, args.steps, args.big, groups=args.groups, threads=args.threads,
+    engine = {"pair_list": args.pair_list, "device_loop": args.device_loop, "list_layout": args.list_layout}
+    if args.device_loop and args.threads and 2 in args.threads:
+        return print_error("--device-loop runs on one thread: --threads 1")
+    if args.pair_list == "lanes" and args.threads and 2 in args.threads:
+        return print_error("--pair-list lanes runs on one thread: --threads 1")
+    threads = args.threads or ([1] if (args.device_loop or args.pair_list == "lanes") else None)
+    res = run_bench(args.device, args.steps, args.big, groups=args.groups, threads=threads, engine=engine,
                     log=lambda s: print(s, flush=True))
     res["command"] = " ".join(shlex.quote(a) for a in sys.argv)
     m = res["machine"]

@@ -87,7 +87,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
     only), ``device_loop`` (one thread: the device repeats pairs of steps, a GPU in one graph
     with a conditional node, until a flag asks the host for a rebuild, slot growth or a drain,
     so the host waits once per such stop instead of every K steps; the trigger is lowered by two
-    steps' travel; default off until measured on a GPU).
+    steps' travel; default off until measured on a GPU), ``list_layout`` ("rows": the list rows and
+    liner slots stored row by row; "columns": column by column, read coalesced by a GPU).
 
     ``warpmill.Simulation`` is this class.  Build the engine, step it yourself, read the
     state as numpy arrays (``warpmill.run`` does this with sampling, frames and the power
@@ -126,6 +127,7 @@ class Simulation(ReadOut, FlagLooks, Launches):
         pipeline: bool | None = None,
         steps_per_launch: int | None = None,
         device_loop: bool = False,
+        list_layout: str = "rows",
     ):
         init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -191,10 +193,16 @@ class Simulation(ReadOut, FlagLooks, Launches):
             raise ValueError(f"liner_slots = {liner_slots}: must be >= 1")
         self.n_slots = int(liner_slots) if self.features.liner_slots else 1
         ev = self.features.events
-        self.walls = st.new_wall_contacts(T, v3, n, self.n_slots, ev, dev)
+        if list_layout not in ("rows", "columns"):
+            raise ValueError(f"list_layout = {list_layout!r}: allowed 'rows', 'columns'")
+        self.list_layout = list_layout
+        """How the per-ball tables (list rows, liner slots) are stored: row by row, or column by
+        column (a GPU's threads then read them coalesced; ``state._table``)."""
+        cols = list_layout == "columns"
+        self.walls = st.new_wall_contacts(T, v3, n, self.n_slots, ev, dev, cols)
         """Liner contact slots and the positions of the last list build (WallContacts)."""
         self.nbr_cap = nbr_capacity or st.NEIGHBOR_CAPACITY[self.features.dim]
-        self.lists = [st.new_neighbor_list(T, v3, n, self.nbr_cap, ev, dev) for _ in range(2)]
+        self.lists = [st.new_neighbor_list(T, v3, n, self.nbr_cap, ev, dev, cols) for _ in range(2)]
         """Two Verlet lists (NeighborList): a rebuild reads one and writes the other."""
         self.nlist = 0
         """Index of the current list in ``lists``."""

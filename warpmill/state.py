@@ -26,20 +26,31 @@ LINER_SLOTS = 4
 a lifter face and an end wall at once; a full row grows x2 after the step that overflowed it."""
 
 
-def _closed_events(shape, device):
+def _table(data: np.ndarray, dtype, device, columns: bool) -> wp.array:
+    """A per-ball table (n rows of slots: list partners, springs, events, liner slots) from
+    ``data`` (n, cols, ...): stored row by row, or with ``columns`` column by column (cols, n)
+    and viewed transposed, so that on a GPU the threads of consecutive balls read consecutive
+    words of a column (coalesced).  The kernels index it [i, k] either way."""
+    if columns:
+        return wp.array(np.ascontiguousarray(np.swapaxes(data, 0, 1)), dtype=dtype, device=device).transpose()
+    return wp.array(np.ascontiguousarray(data), dtype=dtype, device=device)
+
+
+def _closed_events(shape, device, columns: bool = False):
     a = np.zeros(shape, dtype=EventState.numpy_dtype())
     a["t0"] = -1.0
-    return wp.array(a, dtype=EventState, device=device)
+    return _table(a, EventState, device, columns)
 
 
 def _padded(a: wp.array, cols: int, fill, dtype):
-    """Copy of a 2D array with its rows padded to ``cols`` (old columns kept)."""
+    """Copy of a 2D table with its rows padded to ``cols`` (old columns kept), in its layout
+    (a table stored by columns is a transposed, non-contiguous view)."""
     old = a.numpy()
     pad = np.full((old.shape[0], cols) + old.shape[2:], fill, dtype=old.dtype)
     if old.dtype.names:
         pad[:] = fill
     pad[:, : old.shape[1]] = old
-    return wp.array(pad, dtype=dtype, device=a.device)
+    return _table(pad, dtype, a.device, not a.is_contiguous)
 
 
 def new_state(T: Types, vec3, x, v, w, n_worlds: int, device):
@@ -57,13 +68,18 @@ def new_state(T: Types, vec3, x, v, w, n_worlds: int, device):
     return s
 
 
-def new_neighbor_list(T: Types, vec3, n: int, cap: int, events: bool, device):
+def new_neighbor_list(T: Types, vec3, n: int, cap: int, events: bool, device, columns: bool = False):
+    """A Verlet list of n rows of ``cap`` partners (``columns``: stored column by column, ``_table``)."""
     lst = T.NeighborList()
-    lst.nbr = wp.zeros((n, cap), dtype=wp.int32, device=device)
+    lst.nbr = _table(np.zeros((n, cap), np.int32), wp.int32, device, columns)
     lst.count = wp.zeros(n, dtype=wp.int32, device=device)
-    lst.hist = wp.zeros((n, cap), dtype=vec3, device=device)
-    lst.events = _closed_events((n, cap) if events else (1, 1), device)
+    lst.hist = _table(np.zeros((n, cap, 3), _np_float(vec3)), vec3, device, columns)
+    lst.events = _closed_events((n, cap) if events else (1, 1), device, columns and events)
     return lst
+
+
+def _np_float(vec3):
+    return np.float64 if vec3._wp_scalar_type_ is wp.float64 else np.float32
 
 
 def grow_neighbor_list(lst, cap: int, vec3, events: bool):
@@ -76,11 +92,12 @@ def grow_neighbor_list(lst, cap: int, vec3, events: bool):
         lst.events = _padded(lst.events, cap, closed, EventState)
 
 
-def new_wall_contacts(T: Types, vec3, n: int, slots: int, events: bool, device):
+def new_wall_contacts(T: Types, vec3, n: int, slots: int, events: bool, device, columns: bool = False):
+    """The liner contact slots of n balls (``columns``: stored column by column, ``_table``)."""
     walls = T.WallContacts()
-    walls.wall_id = wp.full((n, slots), -1, dtype=wp.int32, device=device)
-    walls.wall_hist = wp.zeros((n, slots), dtype=vec3, device=device)
-    walls.events = _closed_events((n, slots) if events else (1, 1), device)
+    walls.wall_id = _table(np.full((n, slots), -1, np.int32), wp.int32, device, columns)
+    walls.wall_hist = _table(np.zeros((n, slots, 3), _np_float(vec3)), vec3, device, columns)
+    walls.events = _closed_events((n, slots) if events else (1, 1), device, columns and events)
     walls.x_build = wp.zeros(n, dtype=vec3, device=device)
     return walls
 
