@@ -307,7 +307,10 @@ def make_ball_liner(feat: Features):
                             qy = a[1] + t * (b[1] - a[1])
                             dx = px - qx
                             dy = py - qy
-                            dist = wp.sqrt(dx * dx + dy * dy)
+                            dist2 = dx * dx + dy * dy
+                            dist = ri  # apart: no square root (most candidates)
+                            if dist2 < ri * ri:
+                                dist = wp.sqrt(dist2)
                             overlap = ri - dist
                             if overlap > zero and dist > zero:
                                 n = vec3(c * dx - s * dy, s * dx + c * dy, zero) * (one / dist)
@@ -319,7 +322,10 @@ def make_ball_liner(feat: Features):
                         p = model.pts[k]
                         dx = px - p[0]
                         dy = py - p[1]
-                        dist = wp.sqrt(dx * dx + dy * dy)
+                        dist2 = dx * dx + dy * dy
+                        dist = ri  # apart: no square root (most candidates)
+                        if dist2 < ri * ri:
+                            dist = wp.sqrt(dist2)
                         overlap = ri - dist
                         if overlap > zero and dist > zero:
                             # the segments' loop is run only for a corner the ball overlaps (rare)
