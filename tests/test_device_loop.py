@@ -55,15 +55,17 @@ def test_device_loop_refuses_two_threads_and_the_pipeline():
         Simulation(s, threads=1, lazy_flags=True, pipeline=True, device_loop=True)
 
 
-@pytest.mark.parametrize("dim,pair_list", [("2d", "half"), ("slab", "full"), ("3d", "lanes")])
-def test_tables_stored_by_columns_run_as_by_rows(dim, pair_list):
+@pytest.mark.parametrize("dim,pair_list,threads", [("2d", "half", 1), ("slab", "half", 2), ("slab", "full", 1),
+                                                    ("3d", "lanes", 1)])
+def test_tables_stored_by_columns_run_as_by_rows(dim, pair_list, threads):
     """``list_layout="columns"`` stores the list rows and liner slots column by column (for a
     GPU's coalesced reads): the same run bit for bit, through row growth (a capacity of 2),
     slot growth (1 slot, in 3D), events and a world retired."""
     scenes = [scene(dim, **{"run.events": True, "run.seed": k, "mill.speed_percent_critical": 60 + 10 * k})
               for k in range(2)]
-    sims = [Simulation(scenes, threads=1, pair_list=pair_list, nbr_capacity=2, liner_slots=1, list_layout=lay)
+    sims = [Simulation(scenes, threads=threads, pair_list=pair_list, nbr_capacity=2, liner_slots=1, list_layout=lay)
             for lay in ("rows", "columns")]
+    assert sims[1].threads == threads
     assert sims[1].lists[0].nbr.is_contiguous is False and sims[0].lists[0].nbr.is_contiguous
     for sim in sims:
         sim.step(1200)
