@@ -71,6 +71,16 @@ def test_cuda_device_loop_equals_looks_every_two_steps(pair_list):
     assert_same_run(a, b)
 
 
+def test_cuda_engine_defaults_from_the_environment(monkeypatch):
+    from warpmill.engine import GPU_ENGINE_ENV
+
+    monkeypatch.setenv(GPU_ENGINE_ENV, "pair_list=lanes,device_loop=1,list_layout=columns")
+    sim = Simulation(scene("2d", **{"run.device": "cuda:0"}))
+    assert sim.features.row_lanes > 1 and sim.device_loop and sim.list_layout == "columns"
+    sim.step(50)
+    assert sim.step_index == 50
+
+
 def test_cuda_tables_stored_by_columns_run_as_by_rows():
     """On the GPU (full list, graphs): list rows and liner slots stored column by column give
     the row-major run bit for bit."""

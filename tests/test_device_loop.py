@@ -82,3 +82,22 @@ def test_tables_stored_by_columns_run_as_by_rows(dim, pair_list, threads):
     assert_same_run(a, b)
     with pytest.raises(ValueError, match="list_layout = 'diagonal': allowed 'rows', 'columns'"):
         Simulation(scenes[0], list_layout="diagonal")
+
+
+def test_gpu_engine_defaults_from_the_environment(monkeypatch):
+    """WARPMILL_GPU_ENGINE sets a GPU's engine defaults (the CPU ignores it); a bad entry names
+    the variable, the key and the allowed values."""
+    from warpmill.engine import GPU_ENGINE_ENV, gpu_engine_defaults
+
+    monkeypatch.delenv(GPU_ENGINE_ENV, raising=False)
+    assert gpu_engine_defaults() == {}
+    monkeypatch.setenv(GPU_ENGINE_ENV, " pair_list=lanes, device_loop=1 ,list_layout=columns")
+    assert gpu_engine_defaults() == {"pair_list": "lanes", "device_loop": True, "list_layout": "columns"}
+    sim = Simulation(scene("2d"), threads=1)  # the CPU keeps its own defaults
+    assert sim.half_list and not sim.device_loop and sim.list_layout == "rows"
+    for bad, msg in (("pair_list=half", "pair_list = 'half'; allowed: full, lanes"),
+                     ("device_loop=yes", "device_loop = 'yes'; allowed: 0, 1"),
+                     ("threads=2", "'threads' is not an engine option")):
+        monkeypatch.setenv(GPU_ENGINE_ENV, bad)
+        with pytest.raises(ValueError, match=f"WARPMILL_GPU_ENGINE: {msg}"):
+            gpu_engine_defaults()

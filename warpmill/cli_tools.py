@@ -24,8 +24,9 @@ def add_bench_parser(sub) -> None:
     b.add_argument("--threads", nargs="+", type=int, choices=[1, 2], help="CPU threads to time (default: 1 2)")
     b.add_argument("--pair-list", choices=["half", "full", "lanes"],
                    help="the engine's ball-ball list (default: half on the CPU, full on a GPU)")
-    b.add_argument("--device-loop", action="store_true", help="the device repeats steps until a flag (one thread)")
-    b.add_argument("--list-layout", choices=["rows", "columns"], default="rows",
+    b.add_argument("--device-loop", action="store_true", default=None,
+                   help="the device repeats steps until a flag (one thread)")
+    b.add_argument("--list-layout", choices=["rows", "columns"],
                    help="list rows and liner slots stored row by row (default) or column by column")
     b.add_argument("--json", "--out", dest="json", metavar="FILE", help="also write the results as JSON")
     b.add_argument("--plot", metavar="FILE.png", help="also draw particle-steps/s against balls")

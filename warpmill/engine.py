@@ -50,6 +50,31 @@ PIPELINE_DEFAULT = False
 """Whether a GPU run looks at its flags pipelined (``Simulation(pipeline=...)``) by default: off
 until it has run on a GPU (tested on the CPU; tests/test_cuda.py has its GPU test)."""
 
+GPU_ENGINE_ENV = "WARPMILL_GPU_ENGINE"
+"""Environment variable with the GPU's engine defaults, for timing them in whole runs and sweeps
+without a code change: comma-separated ``pair_list=full|lanes``, ``device_loop=0|1``,
+``list_layout=rows|columns`` (what a Simulation on a CUDA device takes when the caller passes
+None; the CPU ignores it)."""
+GPU_ENGINE_CHOICES = {"pair_list": ("full", "lanes"), "device_loop": ("0", "1"), "list_layout": ("rows", "columns")}
+
+
+def gpu_engine_defaults() -> dict:
+    """The engine defaults set by ``WARPMILL_GPU_ENGINE`` (empty when unset); a bad entry
+    raises ValueError naming the variable, the key and the allowed values."""
+    raw = os.environ.get(GPU_ENGINE_ENV, "").strip()
+    out = {}
+    for part in filter(None, (p.strip() for p in raw.split(","))):
+        key, _, val = part.partition("=")
+        key, val = key.strip(), val.strip()
+        if key not in GPU_ENGINE_CHOICES:
+            raise ValueError(f"{GPU_ENGINE_ENV}: {key!r} is not an engine option; allowed: "
+                             f"{', '.join(GPU_ENGINE_CHOICES)}")
+        if val not in GPU_ENGINE_CHOICES[key]:
+            raise ValueError(f"{GPU_ENGINE_ENV}: {key} = {val!r}; allowed: {', '.join(GPU_ENGINE_CHOICES[key])}")
+        out[key] = val == "1" if key == "device_loop" else val
+    return out
+
+
 TWO_THREAD_MIN_BALLS = 6000
 """Below this many balls a second CPU thread costs more than it saves: a hand-off
 between threads costs ~100-150 us per step on the 2-core machine (benchmarks/bench_engine.py)."""
@@ -88,7 +113,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
     with a conditional node, until a flag asks the host for a rebuild, slot growth or a drain,
     so the host waits once per such stop instead of every K steps; the trigger is lowered by two
     steps' travel; default off until measured on a GPU), ``list_layout`` ("rows": the list rows and
-    liner slots stored row by row; "columns": column by column, read coalesced by a GPU).
+    liner slots stored row by row; "columns": column by column, read coalesced by a GPU).  On a GPU
+    the defaults of the last three can be set by the environment (``GPU_ENGINE_ENV``).
 
     ``warpmill.Simulation`` is this class.  Build the engine, step it yourself, read the
     state as numpy arrays (``warpmill.run`` does this with sampling, frames and the power
@@ -126,8 +152,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
         pair_list: str | None = None,
         pipeline: bool | None = None,
         steps_per_launch: int | None = None,
-        device_loop: bool = False,
-        list_layout: str = "rows",
+        device_loop: bool | None = None,
+        list_layout: str | None = None,
     ):
         init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -140,8 +166,13 @@ class Simulation(ReadOut, FlagLooks, Launches):
         if "liner" in compile_out:
             off.update(shell=False, segments=False, endwalls=False)
         self.device = wp.get_device(device or self.scenes[0].run.device)
+        env = {} if self.device.is_cpu else gpu_engine_defaults()
         if pair_list is None:
-            pair_list = "half" if self.device.is_cpu else "full"
+            pair_list = "half" if self.device.is_cpu else env.get("pair_list", "full")
+        if device_loop is None:
+            device_loop = env.get("device_loop", False)
+        if list_layout is None:
+            list_layout = env.get("list_layout", "rows")
         if pair_list not in ("half", "full", "lanes"):
             raise ValueError(f"pair_list = {pair_list!r}: allowed 'half', 'full', 'lanes'")
         off["half_list"] = pair_list == "half"
