@@ -101,3 +101,20 @@ def test_gpu_engine_defaults_from_the_environment(monkeypatch):
         monkeypatch.setenv(GPU_ENGINE_ENV, bad)
         with pytest.raises(ValueError, match=f"WARPMILL_GPU_ENGINE: {msg}"):
             gpu_engine_defaults()
+
+
+def test_one_thread_options_take_one_thread_when_the_threads_are_auto():
+    """A mill big enough for two CPU threads gets one with the device loop or the lanes when
+    the threads are left to the engine (run.threads = 0), and an error only when two are asked."""
+    import os
+
+    from warpmill.engine import TWO_THREAD_MIN_BALLS
+
+    if (os.cpu_count() or 1) < 2:
+        pytest.skip("one core: the engine never picks two threads")
+    s = scene("slab", **{"domain.slab_thickness": 0.2, "media.diameter": 0.01, "run.threads": 0})
+    assert Simulation(s).threads == 2 and Simulation(s).model.n_balls >= TWO_THREAD_MIN_BALLS
+    assert Simulation(s, device_loop=True).threads == 1
+    assert Simulation(s, pair_list="lanes").threads == 1
+    with pytest.raises(ValueError, match="pair_list = 'lanes' runs on one thread"):
+        Simulation(s, pair_list="lanes", threads=2)

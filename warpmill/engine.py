@@ -186,8 +186,9 @@ class Simulation(ReadOut, FlagLooks, Launches):
             threads = self.scenes[0].run.threads
         if not self.device.is_cpu:
             threads = 1
-        elif threads == 0:
-            threads = 2 if (n >= TWO_THREAD_MIN_BALLS and (os.cpu_count() or 1) >= 2) else 1
+        elif threads == 0:  # auto; the row pass over lanes and the device loop run on one thread
+            one = pair_list == "lanes" or bool(device_loop)
+            threads = 2 if (n >= TWO_THREAD_MIN_BALLS and (os.cpu_count() or 1) >= 2 and not one) else 1
         self.threads = int(threads)
         if pair_list == "lanes" and self.threads != 1:
             raise ValueError(f"pair_list = 'lanes' runs on one thread (threads = {self.threads} given)")
