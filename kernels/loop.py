@@ -13,12 +13,15 @@ import functools
 
 import warp as wp
 
+MOVE_FLAGS = slice(0, 2)
+OVERFLOW_FLAGS = slice(2, 4)
+EVENT_COUNTS = slice(4, 6)
 LOOP_GO = 6
 LOOP_LEFT = 7
 LOOP_DONE = 8
 FLAG_WORDS = 9
-"""The flags array: rebuild flags (0, 1), slot-overflow flags (2, 3), event counts (4, 5),
-then the loop's control words."""
+"""The flags array: the rebuild flags, slot-overflow flags and event counts (one word per CPU
+thread each, the slices above; ``loop_check`` reads words 0-5), then the loop's control words."""
 
 
 @functools.cache

@@ -41,11 +41,11 @@ def cmd_bench(args) -> int:
     if args.steps < 10:
         return print_error("--steps must be >= 10")
     engine = {"pair_list": args.pair_list, "device_loop": args.device_loop, "list_layout": args.list_layout}
-    if args.device_loop and args.threads and 2 in args.threads:
-        return print_error("--device-loop runs on one thread: --threads 1")
-    if args.pair_list == "lanes" and args.threads and 2 in args.threads:
-        return print_error("--pair-list lanes runs on one thread: --threads 1")
-    threads = args.threads or ([1] if (args.device_loop or args.pair_list == "lanes") else None)
+    one = [f for f, on in (("--device-loop", args.device_loop), ("--pair-list lanes", args.pair_list == "lanes"))
+           if on]
+    if one and args.threads and 2 in args.threads:
+        return print_error(f"{one[0]} runs on one thread: --threads 1")
+    threads = args.threads or ([1] if one else None)
     res = run_bench(args.device, args.steps, args.big, groups=args.groups, threads=threads, engine=engine,
                     log=lambda s: print(s, flush=True))
     res["command"] = " ".join(shlex.quote(a) for a in sys.argv)

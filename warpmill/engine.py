@@ -175,6 +175,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
             list_layout = env.get("list_layout", "rows")
         if pair_list not in ("half", "full", "lanes"):
             raise ValueError(f"pair_list = {pair_list!r}: allowed 'half', 'full', 'lanes'")
+        self.pair_list = pair_list
+        """How ball-ball pairs are listed and computed ("half", "full", "lanes")."""
         off["half_list"] = pair_list == "half"
         off["row_lanes"] = ROW_LANES if pair_list == "lanes" else 0
         self.features: Features = dataclasses.replace(m.features, **off)

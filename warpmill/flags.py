@@ -16,6 +16,8 @@ import math
 import numpy as np
 import warp as wp
 
+from warpmill.kernels.loop import EVENT_COUNTS, MOVE_FLAGS, OVERFLOW_FLAGS
+
 from . import streams
 
 LOOP_STEPS = 2
@@ -42,16 +44,18 @@ class FlagLooks:
         device loop looks on the device after every LOOP_STEPS steps (K = LOOP_STEPS)."""
         m = self.model
         k = 1
-        if self.device_loop:
-            # the device looks after each pair of steps (kernels/loop.py): a ball may make the
-            # second step of the pair after it crossed the trigger
-            k = LOOP_STEPS
-            self.trigger = 0.5 * m.skin - k * self._fastest_speed() * self.dt
-        elif self.lazy_flags:
-            v_b = self._fastest_speed()
+        if self.lazy_flags or self.device_loop:
+            g = -m.gravity[1]
+            r_out = max(gm.outer_radius for gm in m.liners)
+            w_max = max(float(np.max(np.abs(self.omega_np))), max(abs(s.omega()) for s in self.scenes))
+            v_b = 1.5 * (w_max * r_out + math.sqrt(4 * g * r_out) + 1e-3)
             # a pipelined look acts one interval late: the margin covers two intervals
             lag = 2 if self.pipeline else 1
             k = int(max(1, min(64, 0.25 * m.skin / (lag * v_b * self.dt))))
+            if self.device_loop:
+                # the device looks after each pair of steps (kernels/loop.py): a ball may make
+                # the second step of the pair after it crossed the trigger
+                k = LOOP_STEPS
             self.trigger = 0.5 * m.skin - lag * k * v_b * self.dt
         else:
             self.trigger = 0.5 * m.skin
@@ -60,15 +64,6 @@ class FlagLooks:
             self.drain_every = max(DRAIN_EVERY, k)
             self._size_event_buffer()
         self._forget_launches()
-
-    def _fastest_speed(self) -> float:
-        """v_b = 1.5 x the fastest physical speed in the mill (liner tip speed + free fall
-        across the diameter; the guards stop a run at 3x) [m/s]."""
-        m = self.model
-        g = -m.gravity[1]
-        r_out = max(gm.outer_radius for gm in m.liners)
-        w_max = max(float(np.max(np.abs(self.omega_np))), max(abs(s.omega()) for s in self.scenes))
-        return 1.5 * (w_max * r_out + math.sqrt(4 * g * r_out) + 1e-3)
 
     def _post_check(self):
         """Pipelined look at the flags: queue their copy (for the interval just queued) and
@@ -98,11 +93,6 @@ class FlagLooks:
             slot, self._pending = self._pending, None
             self._resolve(slot)
 
-    def _flag_arrays(self):
-        """What the host looks at every K steps: the rebuild flags, the slot-overflow flags, the
-        event buffer's fill (views, in this order, of the one array ``_flags``)."""
-        return self.acc.move_flag, self.acc.overflow, self.acc.ev_count
-
     def _copy_flags(self, host):
         """Queue a copy of the flags (all three, one copy) into the host array ``host``."""
         if self.device.is_cpu:
@@ -112,7 +102,7 @@ class FlagLooks:
 
     def _split_flags(self, flags: np.ndarray):
         """(rebuild flags, slot-overflow flags, event counts) of a copy made by ``_copy_flags``."""
-        return flags[0:2], flags[2:4], flags[4:6]
+        return flags[MOVE_FLAGS], flags[OVERFLOW_FLAGS], flags[EVENT_COUNTS]
 
     def _check_flags(self):
         """Rebuild the list when a ball moved past the trigger, grow full liner slots,

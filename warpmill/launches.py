@@ -128,21 +128,22 @@ class Launches:
     def _loop_body(self, a, b):
         """One iteration of the device loop: a step from State ``a`` to ``b`` and one back, then
         the look at the flags (``kernels/loop.py``)."""
-        self._loop_plain_step(a, b)
-        self._loop_plain_step(b, a)
+        self._launch_step(a, b)
+        self._launch_step(b, a)
         ev_limit = self.acc.ev_buf.shape[1] - self.event_log.margin if self.features.events else 2**31 - 1
         wp.launch(make_loop_check(), dim=1, device=self.device, inputs=[self._flags, ev_limit])
 
-    def _loop_run(self, pairs: int) -> int:
-        """Up to ``pairs`` pairs of steps in the device loop, from the current State (it is the
-        current one again after each pair); waits for the device and returns the pairs made.
-        A GPU replays the loop as one graph (captured once per State and list, the condition
-        evaluated on the device); the CPU runs the same body with the condition read on the host."""
+    def _loop_run(self, pairs: int):
+        """Queue up to ``pairs`` pairs of steps in the device loop, from the current State (it is
+        the current one again after each pair); the pairs made are in ``flags[LOOP_DONE]`` once
+        the host has looked at the flags (``_check_flags``).  A GPU replays the loop as one graph
+        (captured once per State and list, the condition evaluated on the device); the CPU runs
+        the same body with the condition read on the host."""
         ctl = self._flags[LOOP_GO:FLAG_WORDS]
         if self.device.is_cpu:
             ctl.numpy()[:] = (1, pairs, 0)
             wp.capture_while(ctl, self._loop_body, a=self.state, b=self.state_next)
-            return int(ctl.numpy()[2])
+            return
         self._loop_host.numpy()[:] = (1, pairs, 0)
         wp.copy(ctl, self._loop_host)
         key = ("loop", id(self.state), self.nlist)
@@ -161,9 +162,6 @@ class Launches:
             self.graph_replays += 1
         else:
             wp.capture_while(ctl, self._loop_body, a=self.state, b=self.state_next)
-        self._copy_flags(self._flags_host)
-        streams.wait_stream(self.device)
-        return int(self._flags_np[LOOP_DONE])
 
     def _loop_steps(self, n_steps: int):
         """``step`` with the device loop: pairs of steps on the device, the host's look at the
@@ -172,14 +170,17 @@ class Launches:
         done = 0
         while done < n_steps:
             pairs = (n_steps - done) // 2
-            if pairs and self.launch_counts["step"]:
-                k = 2 * self._loop_run(pairs)
+            looped = bool(pairs and self.launch_counts["step"])
+            if looped:
+                self._loop_run(pairs)
+                self._check_flags()  # waits for the loop; its flags copy holds the pairs made
+                k = 2 * int((self._flags.numpy() if self.device.is_cpu else self._flags_np)[LOOP_DONE])
                 self.graph_steps += k if not self.device.is_cpu else 0
             else:
                 k = min(2, n_steps - done)
                 a, b = self.state, self.state_next
                 for _ in range(k):
-                    self._loop_plain_step(a, b)
+                    self._launch_step(a, b)
                     a, b = b, a
                 if k % 2:
                     self.state, self.state_next = self.state_next, self.state
@@ -188,17 +189,21 @@ class Launches:
                     self.launch_counts[name] += k
             done += k
             self.step_index += k
-            self._check_flags()
+            if not looped:
+                self._check_flags()
 
-    def _loop_plain_step(self, s_in, s_out):
-        """One step from State ``s_in`` to ``s_out``: the row or pair pass, then the step kernel."""
+    def _launch_step(self, s_in, s_out):
+        """The launches of one step from State ``s_in`` to ``s_out`` over the active balls (the
+        row or pair pass, then the step kernel), as the graphs and the device loop record them."""
         n = self.n_active
         if self.k_rows is not None:
-            wp.launch(self.k_rows, dim=self.features.row_lanes * n, device=self.device,
+            wp.launch(self.k_rows, dim=self.features.row_lanes * n, device=self.device, block_dim=self.block_dim,
                       inputs=self._rows_inputs(self.nlist, s_in))
         if self.k_pairs is not None:
-            wp.launch(self.k_pairs, dim=n, device=self.device, inputs=self._pair_inputs(self.nlist, 0, 0, s_in))
-        wp.launch(self.k_step, dim=n, device=self.device, inputs=self._step_inputs(self.nlist, 0, 0, s_in, s_out))
+            wp.launch(self.k_pairs, dim=n, device=self.device, block_dim=self.block_dim,
+                      inputs=self._pair_inputs(self.nlist, 0, 0, s_in))
+        wp.launch(self.k_step, dim=n, device=self.device, block_dim=self.block_dim,
+                  inputs=self._step_inputs(self.nlist, 0, 0, s_in, s_out))
 
     def _graph(self, n_steps: int):
         """The graph of ``n_steps`` steps from the current State with the current list,
@@ -207,19 +212,11 @@ class Launches:
         key = (id(self.state), self.nlist, n_steps)
         g = self._graphs.get(key)
         if g is None:
-            n = self.n_active
             a, b = self.state, self.state_next
             try:
                 with streams.capture_guard(self.device), wp.ScopedCapture(device=self.device) as cap:
                     for _ in range(n_steps):
-                        if self.k_rows is not None:
-                            wp.launch(self.k_rows, dim=self.features.row_lanes * n, device=self.device,
-                                      block_dim=self.block_dim, inputs=self._rows_inputs(self.nlist, a))
-                        if self.k_pairs is not None:
-                            wp.launch(self.k_pairs, dim=n, device=self.device, block_dim=self.block_dim,
-                                      inputs=self._pair_inputs(self.nlist, 0, 0, a))
-                        wp.launch(self.k_step, dim=n, device=self.device, block_dim=self.block_dim,
-                                  inputs=self._step_inputs(self.nlist, 0, 0, a, b))
+                        self._launch_step(a, b)
                         a, b = b, a
             except Exception as e:  # noqa: BLE001  (a device or driver without graph capture)
                 warnings.warn(f"graph capture failed on {self.device} ({type(e).__name__}: {e}); stepping launch by "

@@ -264,11 +264,14 @@ def build_model(
     mat = np.zeros((2 * len(scenes), 5))
     shell_r, inner_r, length, scale = [], [], [], []
     reach = 0.0
+    if positions is not None:
+        positions = per_world(positions, len(scenes), "positions")
+        if diameters is not None:
+            diameters = per_world(diameters, len(scenes), "diameters")
     for w, (s, g) in enumerate(zip(scenes, liners)):
         if positions is not None:
-            x = per_world(positions, len(scenes), "positions")[w].reshape(-1, 3)
-            d = (np.full(len(x), s.max_diameter()) if diameters is None
-                 else per_world(diameters, len(scenes), "diameters")[w].reshape(-1))
+            x = positions[w].reshape(-1, 3)
+            d = np.full(len(x), s.max_diameter()) if diameters is None else diameters[w].reshape(-1)
             if len(d) != len(x):
                 raise ValueError(f"diameters of world {w}: {len(d)} given for {len(x)} positions")
         else:

@@ -13,7 +13,7 @@ import numpy as np
 import warp as wp
 
 from warpmill.kernels.events import Event, EventState
-from warpmill.kernels.loop import FLAG_WORDS
+from warpmill.kernels.loop import EVENT_COUNTS, FLAG_WORDS, MOVE_FLAGS, OVERFLOW_FLAGS
 from warpmill.kernels.types import Types
 
 NEIGHBOR_CAPACITY = {2: 8, 3: 16}
@@ -123,9 +123,9 @@ def new_accumulators(T: Types, float_t, n: int, device):
     acc.diss_n = wp.zeros(n, dtype=wp.float64, device=device)
     acc.diss_t = wp.zeros(n, dtype=wp.float64, device=device)
     acc.elastic = wp.zeros(n, dtype=float_t, device=device)
-    acc.move_flag = flags[0:2]
-    acc.overflow = flags[2:4]
-    acc.ev_count = flags[4:6]
+    acc.move_flag = flags[MOVE_FLAGS]
+    acc.overflow = flags[OVERFLOW_FLAGS]
+    acc.ev_count = flags[EVENT_COUNTS]
     acc.ev_buf = wp.zeros((2, 1), dtype=Event, device=device)
     return acc, flags
 
