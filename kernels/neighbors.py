@@ -162,3 +162,33 @@ def make_neighbor_kernels(feat: Features):
         x_build[i] = xi
 
     return grid_points, build_list_grid, build_list_brute
+
+
+@functools.cache
+def make_list_commit(feat: Features):
+    """The device loop's rebuild (``kernels/loop.py``) writes the new rows into the other list;
+    ``list_max`` finds the longest row, and ``list_commit`` copies the rows back into the current
+    list (the one the loop's steps read) when none overflowed its capacity, so the recorded
+    steps keep their arguments.  ``flags``: the flags array, its ``LOOP_BUILD_MAX`` word."""
+    from .loop import LOOP_BUILD_MAX
+
+    T = make_types(feat)
+
+    @wp.kernel(module="unique")
+    def list_max(built: T.NeighborList, flags: wp.array(dtype=wp.int32)):
+        wp.atomic_max(flags, LOOP_BUILD_MAX, built.count[wp.tid()])
+
+    @wp.kernel(module="unique")
+    def list_commit(built: T.NeighborList, cur: T.NeighborList, flags: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        if flags[LOOP_BUILD_MAX] > built.nbr.shape[1]:
+            return
+        c = built.count[i]
+        cur.count[i] = c
+        for k in range(c):
+            cur.nbr[i, k] = built.nbr[i, k]
+            cur.hist[i, k] = built.hist[i, k]
+            if wp.static(feat.events):
+                cur.events[i, k] = built.events[i, k]
+
+    return list_max, list_commit

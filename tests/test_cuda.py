@@ -1,5 +1,7 @@
 """The CUDA path gives the CPU's answers (skipped without a CUDA device)."""
 
+import warnings
+
 import numpy as np
 import pytest
 import warp as wp
@@ -68,6 +70,21 @@ def test_cuda_device_loop_equals_looks_every_two_steps(pair_list):
         b.check_every, b.trigger = a.check_every, a.trigger
         sim.step(1200)
     assert a.graph_replays > 0 and a.n_rebuilds == b.n_rebuilds > 3
+    assert a.rebuild_in_loop and a.loop_rebuilds > 3 and a.loop_stops < a.n_rebuilds  # rebuilt in the graph
+    assert_same_run(a, b)
+
+
+@pytest.mark.parametrize("pair_list", ["full", "lanes"])
+def test_cuda_device_loop_rebuild_grows_rows_and_retires_worlds(pair_list):
+    """The loop's own rebuild in the GPU's graph (hash grid, rows, copy back in a conditional
+    branch), through row growth, slot growth and a retired world: the oracle's run bit for bit."""
+    from helpers import assert_same_run
+    from test_device_loop import grow_and_retire
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no fallback from the graph
+        a, b = grow_and_retire("cuda:0", pair_list)
+    assert a.graph_replays > 0 and a.loop_stops < a.loop_rebuilds
     assert_same_run(a, b)
 
 
@@ -117,12 +134,14 @@ def test_cuda_reference_mill_power_matches_cpu():
         assert abs(a - b) < tol, (key, a, b)
 
 
-@pytest.mark.parametrize("dim", ["2d", "3d"])
-def test_cuda_lazy_rebuild_check_misses_no_contact(dim):
-    """On the GPU the host looks at the rebuild flag every K steps with a lowered
-    trigger; at every look the Verlet list must still hold every touching pair."""
+@pytest.mark.parametrize("dim,loop", [("2d", False), ("3d", False), ("2d", True), ("3d", True)])
+def test_cuda_lazy_rebuild_check_misses_no_contact(dim, loop):
+    """On the GPU the rebuild flag is looked at every K steps (by the host, or every 2 steps by
+    the device loop, which rebuilds itself) with a lowered trigger; at every look the Verlet
+    list must still hold every touching pair."""
     s = scene(dim, **{"run.device": "cuda:0", "mill.speed_percent_critical": 90.0})
-    sim = Simulation(s)
+    sim = Simulation(s, device_loop=loop)
+    assert sim.device_loop == loop
     assert sim.check_every > 1
     sim.set_omega(s.omega())
     for _ in range(30):

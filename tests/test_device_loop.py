@@ -32,7 +32,45 @@ def test_device_loop_equals_looks_every_two_steps(dim, pair_list):
         sim.step(2)
     assert a.n_rebuilds == b.n_rebuilds > 3
     assert a.launch_counts["step"] == b.launch_counts["step"] == 1602
+    if pair_list == "half":  # the half list's pair order is the host's: the loop stops to rebuild
+        assert a.loop_rebuilds == 0 and a.loop_stops >= a.n_rebuilds
+    else:  # the loop rebuilds itself: it stops once a call (and for a rare drain or growth)
+        assert a.loop_rebuilds > 3 and a.loop_stops < a.n_rebuilds
     assert_same_run(a, b)
+
+
+def grow_and_retire(device: str, pair_list: str):
+    """The loop's own rebuild with rows too short: two worlds placed on a sparse grid (no ball
+    within reach of another, so rows of 2 suffice at the start) fall into a heap, a rebuild in
+    the loop overflows, the loop stops, the host grows the rows and rebuilds from the list still
+    current; with events, liner slot growth (1 slot) and a world retired mid-run.  Returns the
+    device loop and its oracle after the same steps."""
+    grid = np.array([(x, y, 0.0) for x in np.arange(-1.5, 2) * 0.07 for y in np.arange(-1.5, 2) * 0.07 - 0.04])
+    scenes = [scene("2d", **{"run.events": True, "run.seed": k, "mill.speed_percent_critical": 60 + 10 * k,
+                             "run.device": device}) for k in range(2)]
+    kw = dict(positions=[grid, grid + [0.003, 0.0, 0.0]], threads=1, pair_list=pair_list, nbr_capacity=2,
+              liner_slots=1)
+    a = Simulation(scenes, device_loop=True, **kw)
+    b = Simulation(scenes, lazy_flags=True, graphs=False, steps_per_launch=1, **kw)
+    assert a.rebuild_in_loop and a.nbr_cap == 2
+    _oracle_like(a, b)
+    for sim in (a, b):
+        sim.step(8000)  # 0.24 s: the balls land and heap
+        sim.set_omega([s.omega() for s in scenes])
+        if sim is b:
+            _oracle_like(a, b)
+        sim.step(2000)
+        sim.set_active_worlds(1)
+        sim.step(2000)
+    assert a.nbr_cap == b.nbr_cap > 2 and a.n_slots == b.n_slots > 1
+    assert a.n_rebuilds == b.n_rebuilds and a.loop_rebuilds > 50
+    return a, b
+
+
+@pytest.mark.parametrize("pair_list", ["full", "lanes"])
+def test_device_loop_rebuild_grows_rows_and_retires_worlds(pair_list):
+    """``grow_and_retire`` on the CPU: the oracle's run bit for bit."""
+    assert_same_run(*grow_and_retire("cpu", pair_list))
 
 
 def test_device_loop_makes_the_steps_asked_for():

@@ -19,6 +19,7 @@ import warp as wp
 
 from warpmill.kernels.ball_ball import ROW_LANES, make_pair_kernel, make_row_pass
 from warpmill.kernels.features import Features
+from warpmill.kernels.loop import LOOP_CONTROL
 from warpmill.kernels.neighbors import make_neighbor_kernels
 from warpmill.kernels.step import make_step_kernel
 from warpmill.kernels.two_threads import STEPS_PER_LAUNCH, make_thread_step_kernel
@@ -56,6 +57,13 @@ without a code change: comma-separated ``pair_list=full|lanes``, ``device_loop=0
 ``list_layout=rows|columns`` (what a Simulation on a CUDA device takes when the caller passes
 None; the CPU ignores it)."""
 GPU_ENGINE_CHOICES = {"pair_list": ("full", "lanes"), "device_loop": ("0", "1"), "list_layout": ("rows", "columns")}
+GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows"}
+"""The GPU's engine defaults, from ``benchmarks/gpu_lanes.py`` on an H200 (2026-12-20,
+``benchmarks/results_h200_gpu_lanes_2026-12-20.log``; the study's 2d 10 and 30 mm batches, 36 worlds):
+the list split over lanes with the device's own loop took 14.8-15.0 and 19.6-20.4 us a step
+against 19.0-19.2 and 28.9-29.2 for the full list with the host's look every K steps; rows by
+columns gained nothing (15.1-15.5, 20.7-20.9).  The full study ran on them
+(``docs/results/study/gpu_h200_2026-12-20``)."""
 
 
 def gpu_engine_defaults() -> dict:
@@ -107,14 +115,16 @@ class Simulation(ReadOut, FlagLooks, Launches):
     ``SMALL_MILL_BALLS`` balls, else ``STEPS_PER_LAUNCH``; 1 launches the pair pass and the
     step kernel once a step from Python, the oracle of the tests), ``pair_list`` ("half":
     each pair listed once, the CPU default; "full": each ball's row holds all its partners,
-    gathered in the step, the GPU default; "lanes": full rows split over
-    ``kernels.ball_ball.ROW_LANES`` threads each in a row pass before the step, one thread
-    only), ``device_loop`` (one thread: the device repeats pairs of steps, a GPU in one graph
-    with a conditional node, until a flag asks the host for a rebuild, slot growth or a drain,
-    so the host waits once per such stop instead of every K steps; the trigger is lowered by two
-    steps' travel; default off until measured on a GPU), ``list_layout`` ("rows": the list rows and
-    liner slots stored row by row; "columns": column by column, read coalesced by a GPU).  On a GPU
-    the defaults of the last three can be set by the environment (``GPU_ENGINE_ENV``).
+    gathered in the step; "lanes": full rows split over ``kernels.ball_ball.ROW_LANES`` threads
+    each in a row pass before the step, one thread only, the GPU default), ``device_loop`` (one
+    thread: the device repeats pairs of steps, a GPU in one graph with conditional nodes, and
+    rebuilds the list itself (``rebuild_in_loop``: a full list with the hash grid), until a flag
+    asks the host for row or slot growth or a drain, so the host waits once a call instead of
+    every K steps; the trigger is lowered by two steps' travel; the GPU default, unless
+    ``graphs``, ``pipeline`` or ``lazy_flags`` is given: options of the host's look every K
+    steps), ``list_layout`` ("rows": the list rows and liner slots stored row by row; "columns":
+    column by column, read coalesced by a GPU).  The GPU's defaults (``GPU_DEFAULTS``, measured)
+    of the last three can be set by the environment (``GPU_ENGINE_ENV``).
 
     ``warpmill.Simulation`` is this class.  Build the engine, step it yourself, read the
     state as numpy arrays (``warpmill.run`` does this with sampling, frames and the power
@@ -168,11 +178,13 @@ class Simulation(ReadOut, FlagLooks, Launches):
         self.device = wp.get_device(device or self.scenes[0].run.device)
         env = {} if self.device.is_cpu else gpu_engine_defaults()
         if pair_list is None:
-            pair_list = "half" if self.device.is_cpu else env.get("pair_list", "full")
+            pair_list = "half" if self.device.is_cpu else env.get("pair_list", GPU_DEFAULTS["pair_list"])
         if device_loop is None:
-            device_loop = env.get("device_loop", False)
+            # the GPU's default, unless the caller chose an option of the host's look every K steps
+            k_look = graphs is not None or pipeline is not None or lazy_flags is not None
+            device_loop = not (self.device.is_cpu or k_look) and env.get("device_loop", GPU_DEFAULTS["device_loop"])
         if list_layout is None:
-            list_layout = env.get("list_layout", "rows")
+            list_layout = env.get("list_layout", GPU_DEFAULTS["list_layout"])
         if pair_list not in ("half", "full", "lanes"):
             raise ValueError(f"pair_list = {pair_list!r}: allowed 'half', 'full', 'lanes'")
         self.pair_list = pair_list
@@ -300,6 +312,14 @@ class Simulation(ReadOut, FlagLooks, Launches):
         """Steps between flag checks run as one recorded graph (one thread only)."""
         self.device_loop = bool(device_loop)
         """The device repeats pairs of steps until a flag asks the host for work (``kernels/loop.py``)."""
+        self.rebuild_in_loop = self.device_loop and not self.half_list and neighbor == "grid"
+        """The device loop rebuilds the list itself (``Launches._loop_rebuild``); a half list's
+        pair order, or the brute-force build, are the host's."""
+        self.loop_stops = 0
+        """Times a device loop stopped for the host (a call's end, a drain, growth, a rebuild
+        the loop could not make)."""
+        self.loop_rebuilds = 0
+        """List rebuilds the device loop made itself (counted in ``n_rebuilds`` too)."""
         self._loop_graphs = True
         """Whether a GPU's device loop runs as a graph (off after a failed capture)."""
         if self.device_loop:
@@ -328,7 +348,7 @@ class Simulation(ReadOut, FlagLooks, Launches):
         if not cpu:  # the flags and event counts come back in one wait to pinned host memory
             self._flags_host = wp.zeros(n_flags, dtype=wp.int32, device="cpu", pinned=True)
             self._flags_np = self._flags_host.numpy()
-            self._loop_host = wp.zeros(3, dtype=wp.int32, device="cpu", pinned=True)
+            self._loop_host = wp.zeros(LOOP_CONTROL, dtype=wp.int32, device="cpu", pinned=True)
             """The device loop's control words as the host sets them before a replay."""
         # two more such buffers for the pipeline's looks (``_post_check``), with their events
         self._ck_host = [wp.zeros(n_flags, dtype=wp.int32, device="cpu", pinned=not cpu) for _ in range(2)]

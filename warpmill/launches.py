@@ -10,7 +10,9 @@ import warnings
 import warp as wp
 
 from warpmill.kernels import two_threads
-from warpmill.kernels.loop import FLAG_WORDS, LOOP_DONE, LOOP_GO, make_loop_check
+from warpmill.kernels.loop import (FLAG_WORDS, LOOP_CONTROL, LOOP_DONE, LOOP_GO, LOOP_REBUILD, LOOP_REBUILDS,
+                                   make_loop_check, make_rebuild_done)
+from warpmill.kernels.neighbors import make_list_commit
 from warpmill.kernels.two_threads import BARRIER_ERROR, make_thread_step_kernel
 
 from . import streams
@@ -131,7 +133,27 @@ class Launches:
         self._launch_step(a, b)
         self._launch_step(b, a)
         ev_limit = self.acc.ev_buf.shape[1] - self.event_log.margin if self.features.events else 2**31 - 1
-        wp.launch(make_loop_check(), dim=1, device=self.device, inputs=[self._flags, ev_limit])
+        wp.launch(make_loop_check(), dim=1, device=self.device,
+                  inputs=[self._flags, ev_limit, int(self.rebuild_in_loop)])
+        if self.rebuild_in_loop:
+            wp.capture_if(self._flags[LOOP_REBUILD:FLAG_WORDS], on_true=self._loop_rebuild, x=a.x)
+
+    def _loop_rebuild(self, x):
+        """The device loop's rebuild of the Verlet list from positions ``x`` (``kernels/loop.py``):
+        the hash grid, the rows built into the other list from the current one (histories
+        carried, as ``build_neighbors``), then copied back when none overflowed."""
+        m, ft, dev = self.model, self.float_t, self.device
+        cur, new = self.lists[self.nlist], self.lists[1 - self.nlist]
+        n = self.n_active
+        wp.launch(self.k_grid_points, dim=m.n_balls, device=dev,
+                  inputs=[x, self.dmodel.ball_world, self.world_origin, self.grid_pts])
+        self.grid.build(self.grid_pts, self.grid_cell)
+        wp.launch(self.k_build_grid, dim=n, device=dev, inputs=[
+            self.grid.id, 0, self.dmodel, ft(self.r_max), ft(m.skin), x, self.grid_pts, cur, new, self.walls.x_build])
+        list_max, list_commit = make_list_commit(self.features)
+        wp.launch(list_max, dim=n, device=dev, inputs=[new, self._flags])
+        wp.launch(list_commit, dim=n, device=dev, inputs=[new, cur, self._flags])
+        wp.launch(make_rebuild_done(), dim=1, device=dev, inputs=[self._flags, self.nbr_cap])
 
     def _loop_run(self, pairs: int):
         """Queue up to ``pairs`` pairs of steps in the device loop, from the current State (it is
@@ -140,23 +162,27 @@ class Launches:
         (captured once per State and list, the condition evaluated on the device); the CPU runs
         the same body with the condition read on the host."""
         ctl = self._flags[LOOP_GO:FLAG_WORDS]
+        start = (1, pairs) + (0,) * (LOOP_CONTROL - 2)
         if self.device.is_cpu:
-            ctl.numpy()[:] = (1, pairs, 0)
+            ctl.numpy()[:] = start
             wp.capture_while(ctl, self._loop_body, a=self.state, b=self.state_next)
             return
-        self._loop_host.numpy()[:] = (1, pairs, 0)
+        self._loop_host.numpy()[:] = start
         wp.copy(ctl, self._loop_host)
         key = ("loop", id(self.state), self.nlist)
         g = self._graphs.get(key)
-        if g is None and self._loop_graphs:
+        while g is None and self._loop_graphs:
             try:
                 with streams.capture_guard(self.device), wp.ScopedCapture(device=self.device) as cap:
                     wp.capture_while(ctl, self._loop_body, a=self.state, b=self.state_next)
                 g = self._graphs[key] = cap.graph
             except Exception as e:  # noqa: BLE001  (a driver without conditional graph nodes)
-                warnings.warn(f"capture of the device loop failed on {self.device} ({type(e).__name__}: {e}); its "
-                              "condition is read on the host each iteration", RuntimeWarning, stacklevel=4)
-                self._loop_graphs = False
+                if self.rebuild_in_loop:  # first without the rebuild branch (the host rebuilds)
+                    what, self.rebuild_in_loop = "the loop's own rebuild is off (the host rebuilds)", False
+                else:
+                    what, self._loop_graphs = "its condition is read on the host each iteration", False
+                warnings.warn(f"capture of the device loop failed on {self.device} ({type(e).__name__}: {e}); "
+                              f"{what}", RuntimeWarning, stacklevel=4)
         if g is not None:
             wp.capture_launch(g)
             self.graph_replays += 1
@@ -174,8 +200,12 @@ class Launches:
             if looped:
                 self._loop_run(pairs)
                 self._check_flags()  # waits for the loop; its flags copy holds the pairs made
-                k = 2 * int((self._flags.numpy() if self.device.is_cpu else self._flags_np)[LOOP_DONE])
+                ctl = self._flags.numpy() if self.device.is_cpu else self._flags_np
+                k = 2 * int(ctl[LOOP_DONE])
                 self.graph_steps += k if not self.device.is_cpu else 0
+                self.loop_stops += 1
+                self.n_rebuilds += int(ctl[LOOP_REBUILDS])
+                self.loop_rebuilds += int(ctl[LOOP_REBUILDS])
             else:
                 k = min(2, n_steps - done)
                 a, b = self.state, self.state_next
