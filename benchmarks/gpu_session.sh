@@ -8,6 +8,8 @@
 #   quickstudy[:S]   the same with --quick
 #   sidestudy[:S]    the full study with 6 batches side by side (WARPMILL_SWEEP_GPU_STREAMS=6)
 #   bench[:S]        `warpmill bench --device cuda:0 --big` (JSON and PNG into $OUT)
+#   batch[:S]        benchmarks/study_batch.py: the study's 2d 30 and 10 mm batches as the sweep runs
+#                    them (0.3 revolutions) against their stepping alone, per sample-lag mode
 #   lanes[:S]        benchmarks/gpu_lanes.py: the full list gathered in the step against split
 #                    over lanes (pair_list="full" / "lanes") on the study's 10 and 30 mm batches
 source benchmarks/gpu_setup.sh >/dev/null 2>&1
@@ -37,6 +39,9 @@ for part in "$@"; do
     study) study "$lim" "" ;;
     quickstudy) study "$lim" "--quick" ;;
     sidestudy) WARPMILL_SWEEP_GPU_STREAMS=6 study "$lim" "" ;;
+    batch) timeout "$lim" bash -c "python3 $R/benchmarks/study_batch.py --batch 2d:0.03 && \
+             python3 $R/benchmarks/study_batch.py --batch 2d:0.01 --revolutions 0.1" > "$OUT/batch.log" 2>&1
+           echo "rc $?"; grep -v "^Warp\|^Module" "$OUT/batch.log" | tail -12 ;;
     lanes) timeout "$lim" python3 "$R/benchmarks/gpu_lanes.py" --rounds 2 > "$OUT/lanes.log" 2>&1; echo "rc $?"
            grep -v "^Warp\|^ " "$OUT/lanes.log" | tail -12 ;;
     bench) timeout "$lim" python3 -c "import sys; from warpmill.cli import main; sys.exit(main(sys.argv[1:]))" \

@@ -195,3 +195,18 @@ def test_cuda_sweep_batches_side_by_side_give_what_they_give_one_after_another(t
             np.testing.assert_array_equal(a["series"][k], b["series"][k], err_msg=k)
         for k in ("power_torque_W", "power_balance_W", "events"):
             assert a["summary"][k] == b["summary"][k], k
+
+
+@pytest.mark.parametrize("dim", ["2d", "3d"])
+def test_cuda_sample_sums_equal_the_host_sums(dim):
+    from test_sample_sums import assert_sample_sums_equal_the_host_sums
+
+    assert_sample_sums_equal_the_host_sums(dim, "cuda:0")
+
+
+@pytest.mark.parametrize("mode", ["defer", "thread"])
+def test_cuda_lagged_samples_give_the_same_run_and_files(tmp_path, monkeypatch, mode):
+    """On the GPU the deferred job runs inside ``Simulation.step`` while the device loop runs."""
+    from test_sample_lag import assert_same_lagged_runs
+
+    assert_same_lagged_runs(tmp_path, monkeypatch, mode, "cuda:0")

@@ -1,5 +1,6 @@
-"""A GPU run processes each sample (its row, the guards, the file) on a second thread while
-the device makes the next steps (``warpmill.run.Lag``).  The oracle is the same run with
+"""A GPU run processes each sample (its row, the guards, the file) while the device makes the
+next steps (``warpmill.run.Lag``: deferred to the engine's ``overlap`` call, or on a second
+thread).  The oracle is the same run with
 every sample processed at once, as on the CPU: the series, the steady state, the events
 and the files must be identical, a retiring batch included, and a guard that trips in a
 lagged sample must still stop the run with its message and the rows before it written."""
@@ -22,9 +23,9 @@ SHORT = {"mill.radius": 0.1, "media.diameter": 0.02, "time.settle": 0.02, "time.
          "run.events": True}
 
 
-def _batch_run(tmp_path, tag, threaded, monkeypatch):
-    monkeypatch.setattr(run_mod, "SAMPLE_THREAD", threaded)
-    scenes = [scene("2d", **{**SHORT, "mill.speed_percent_critical": p, "run.seed": k})
+def _batch_run(tmp_path, tag, mode, monkeypatch, device="cpu"):
+    monkeypatch.setattr(run_mod, "SAMPLE_LAG", mode)
+    scenes = [scene("2d", **{**SHORT, "mill.speed_percent_critical": p, "run.seed": k, "run.device": device})
               for k, p in enumerate((50.0, 80.0))]
     sim = Simulation(scenes, threads=1)
     paths = [tmp_path / f"{tag}{w}.h5" for w in range(len(scenes))]
@@ -35,9 +36,16 @@ def _batch_run(tmp_path, tag, threaded, monkeypatch):
     return res, [read_run(p) for p in paths]
 
 
-def test_lagged_samples_give_the_same_run_and_files(tmp_path, monkeypatch):
-    a, files_a = _batch_run(tmp_path, "a", False, monkeypatch)
-    b, files_b = _batch_run(tmp_path, "b", True, monkeypatch)
+@pytest.mark.parametrize("mode", ["defer", "thread"])
+def test_lagged_samples_give_the_same_run_and_files(tmp_path, monkeypatch, mode):
+    assert_same_lagged_runs(tmp_path, monkeypatch, mode, "cpu")
+
+
+def assert_same_lagged_runs(tmp_path, monkeypatch, mode, device):
+    """A batch run with its samples processed at once, and with ``mode``: the same series,
+    steady state, events and files."""
+    a, files_a = _batch_run(tmp_path, "a", "now", monkeypatch, device)
+    b, files_b = _batch_run(tmp_path, "b", mode, monkeypatch, device)
     assert len(a.series["time"]) > 20
     for k in run_mod.SERIES:
         np.testing.assert_array_equal(a.series[k], b.series[k], err_msg=k)
@@ -55,8 +63,9 @@ def test_lagged_samples_give_the_same_run_and_files(tmp_path, monkeypatch):
                 np.testing.assert_array_equal(fa[group][k], fb[group][k], err_msg=f"{group}/{k}")
 
 
-def test_guard_in_a_lagged_sample_stops_the_run(tmp_path, monkeypatch):
-    monkeypatch.setattr(run_mod, "SAMPLE_THREAD", True)
+@pytest.mark.parametrize("mode", ["defer", "thread"])
+def test_guard_in_a_lagged_sample_stops_the_run(tmp_path, monkeypatch, mode):
+    monkeypatch.setattr(run_mod, "SAMPLE_LAG", mode)
     tc = scene("2d").contact_time()
     s = scene("2d", **{"time.dt": 1.5 * tc, "time.force_dt": True, "time.settle": 0.3})
     path = tmp_path / "u.h5"

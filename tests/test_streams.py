@@ -47,7 +47,7 @@ def _in_time(fn, limit=300.0):
 
 
 def test_batches_side_by_side_give_what_each_gives_alone(monkeypatch):
-    monkeypatch.setattr(run_mod, "SAMPLE_THREAD", True)  # the GPU's way: the sample thread's waits let go too
+    monkeypatch.setattr(run_mod, "SAMPLE_LAG", "thread")  # a sample thread's waits let go too
     log: list[str] = []
     alone = [_job(b, k, []) () for k, b in enumerate(_batches())]
     jobs = [_job(b, k, log) for k, b in enumerate(_batches())]

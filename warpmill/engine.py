@@ -483,10 +483,18 @@ class Simulation(ReadOut, FlagLooks, Launches):
         self._size_event_buffer()
         self._forget_launches()
 
-    def step(self, n_steps: int = 1):
-        """Advance n_steps time steps."""
+    def step(self, n_steps: int = 1, overlap=None):
+        """Advance n_steps time steps.  ``overlap``: a callable of host work to do while the
+        device steps (a GPU's first graph of the call is queued, not waited for, when it is
+        called; on the CPU, or without a graph, it is called at the end): ``warpmill.run`` runs
+        the last sample's job so.  An exception it raises leaves the call at once."""
         if self.device_loop:
-            return self._loop_steps(n_steps)
+            self._loop_steps(n_steps, overlap)
+        else:
+            self._k_steps(n_steps, overlap)
+
+    def _k_steps(self, n_steps: int, overlap=None):
+        """``step`` with the host's look at the flags every ``check_every`` steps."""
         done = 0
         while done < n_steps:
             # a graph of the steps to the next flag check (or the end of this call); only
@@ -495,6 +503,9 @@ class Simulation(ReadOut, FlagLooks, Launches):
             graph = self._graph(k) if self.graphs and self.launch_counts["step"] else None
             if graph is not None:
                 wp.capture_launch(graph)
+                if overlap is not None and not self.device.is_cpu:
+                    overlap, work = None, overlap
+                    work()
                 self.launch_counts["step"] += k
                 if self.k_pairs is not None:
                     self.launch_counts["pairs"] += k
@@ -538,6 +549,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
                     self._check_flags()
         if self.pipeline:
             self._resolve_pending()  # on return every flag has been acted on
+        if overlap is not None:
+            overlap()
 
     # ------------------------------------------------------------------ control
     def set_active_worlds(self, k: int):

@@ -41,7 +41,7 @@ def _advice(sim) -> str:
             f"use time.dt <= t_c/10 = {tc / 10:.3g} s, or leave time.dt unset for t_c/{s.time.steps_per_contact:g}")
 
 
-def _limits(sim):
+def limits(sim):
     """Per ball: the radius it must stay within, and the speed limit (cached on the sim:
     the mills and their drives do not change)."""
     cached = getattr(sim, "_guard_limits", None)
@@ -67,7 +67,7 @@ def check(sim, state=None, t=None) -> None:
         i = int(np.nonzero(bad)[0][0])
         raise InstabilityError(f"t = {t:.4g} s: ball {i} has a non-finite position or velocity; " + _advice(sim))
     rho = np.hypot(x[:, 0], x[:, 1])
-    outer, bound, v_max, lim, ke_max = _limits(sim)
+    outer, bound, v_max, lim, ke_max = limits(sim)
     out = rho > bound
     if m.features.endwalls:
         length = m.world_length[m.ball_world]

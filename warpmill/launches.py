@@ -189,7 +189,7 @@ class Launches:
         else:
             wp.capture_while(ctl, self._loop_body, a=self.state, b=self.state_next)
 
-    def _loop_steps(self, n_steps: int):
+    def _loop_steps(self, n_steps: int, overlap=None):
         """``step`` with the device loop: pairs of steps on the device, the host's look at the
         flags (a rebuild, slot growth, a drain) whenever the loop stops; an odd last step (and
         the first pair, which loads the kernels before a capture) is launched plainly."""
@@ -199,6 +199,9 @@ class Launches:
             looped = bool(pairs and self.launch_counts["step"])
             if looped:
                 self._loop_run(pairs)
+                if overlap is not None and not self.device.is_cpu:  # while the device loops
+                    overlap, work = None, overlap
+                    work()
                 self._check_flags()  # waits for the loop; its flags copy holds the pairs made
                 ctl = self._flags.numpy() if self.device.is_cpu else self._flags_np
                 k = 2 * int(ctl[LOOP_DONE])
@@ -221,6 +224,8 @@ class Launches:
             self.step_index += k
             if not looped:
                 self._check_flags()
+        if overlap is not None:
+            overlap()
 
     def _launch_step(self, s_in, s_out):
         """The launches of one step from State ``s_in`` to ``s_out`` over the active balls (the

@@ -129,6 +129,44 @@ class ReadOut:
             a.zero_()
         return out
 
+    def sample_sums(self) -> dict:
+        """What a sample needs, summed per world on the device (``kernels/sample.py``): name ->
+        (w,) float64 for each of ``kernels.sample.SUMS`` (the accumulators since the last call,
+        then set back to zero, as ``take_accumulators``; the energies of ``energies``; the mass
+        moments, the centre of mass times the world's mass; the balls failing a guard's test).
+        One launch and one copy of a few numbers per ``CHUNK`` balls, however many balls."""
+        from warpmill.kernels.sample import CHUNK, SUMS, make_sample_kernel
+
+        from . import guards
+
+        sm = getattr(self, "_sample", None)
+        if sm is None:
+            m, dev = self.model, self.device
+            starts, worlds = [], []
+            edges = np.searchsorted(m.ball_world, np.arange(m.n_worlds + 1))  # balls are stored world by world
+            for w in range(m.n_worlds):
+                for b in range(int(edges[w]), int(edges[w + 1]), CHUNK):
+                    starts.append(b)
+                    worlds.append(w)
+            starts.append(m.n_balls)
+            _, bound, _, limit, _ = guards.limits(self)
+            f64 = wp.float64
+            out = wp.zeros((len(worlds), len(SUMS)), dtype=f64, device=dev)
+            sm = self._sample = {
+                "kernel": make_sample_kernel(self.features), "worlds": np.array(worlds),
+                "inputs": [wp.array(np.array(starts, np.int32), dtype=wp.int32, device=dev), self.dmodel],
+                "tables": [wp.vec3d(*m.gravity), wp.array(m.mass, dtype=f64, device=dev), wp.array(m.inertia, dtype=f64, device=dev), wp.array(bound, dtype=f64, device=dev),
+                           wp.array(limit, dtype=f64, device=dev), int(m.features.endwalls), out],
+                "host": out if dev.is_cpu else wp.zeros(out.shape, dtype=f64, device="cpu", pinned=True)}
+        wp.launch(sm["kernel"], dim=len(sm["worlds"]), device=self.device,
+                  inputs=sm["inputs"] + [self.state, self.acc] + sm["tables"])
+        if not self.device.is_cpu:
+            wp.copy(sm["host"], sm["tables"][-1])
+            streams.wait_stream(self.device)  # the one wait of a sample
+        part = sm["host"].numpy()
+        nw = self.model.n_worlds
+        return {name: np.bincount(sm["worlds"], weights=part[:, k], minlength=nw) for k, name in enumerate(SUMS)}
+
     def elastic_numpy(self):
         """Elastic energy stored in each ball's contacts [J], (n,) float64."""
         streams.quiet(self.device)

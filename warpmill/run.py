@@ -54,10 +54,11 @@ class RunResult:
 class Probe:
     """Collects the time series of a Simulation at sample points.
 
-    A sample is read from the device (``read``: the state, the accumulators, the clock —
-    what the next steps would change) and then turned into a row (``process``: energies,
-    centre of mass, the power routes), so that a GPU run can process one sample while the
-    device makes the next (``warpmill.run.Lag``)."""
+    A sample is read from the device (``read``: the per-world sums of ``Simulation.sample_sums``
+    — the accumulators, the energies, the mass moments, the guards' tests — and the clock; the
+    state itself only for a frame or when a guard's test failed) and then turned into a row
+    (``process``: the power routes), so that a GPU run can process one sample while the device
+    makes the next (``warpmill.run.Lag``)."""
 
     def __init__(self, sim: Simulation):
         self.sim = sim
@@ -68,27 +69,31 @@ class Probe:
         self.diss = np.zeros(nw)
         self.t_rot = None  # time the rotation started
         self.periods = np.array([s.revolution_period() for s in sim.scenes])
+        self.ke_max = guards.limits(sim)[-1]
         self.sim.take_accumulators()
 
-    def read(self) -> dict:
-        """What a sample needs from the device now (the rest is ``process``)."""
+    def read(self, state: bool = False) -> dict:
+        """What a sample needs from the device now (the rest is ``process``); ``state``: the
+        balls' state too (a frame).  It is read anyway when a guard's test failed, for the
+        guards' message (``guards.check``, in the sample's job)."""
         sim = self.sim
-        imp, dn, dtn = sim.take_accumulators()
-        return {"time": sim.time, "imp": imp, "dn": dn, "dtn": dtn, "state": sim.state_numpy(),
-                "elastic": sim.elastic_numpy(), "omega": sim.omega_np.copy(), "liner_angle": sim.liner_angle(),
-                "t_rot": self.t_rot}
+        sums = sim.sample_sums()
+        failed = bool(sums["unphysical"].any() or (sums["kinetic_translational"] > self.ke_max).any())
+        return {"time": sim.time, "sums": sums, "omega": sim.omega_np.copy(), "liner_angle": sim.liner_angle(),
+                "t_rot": self.t_rot, "state": sim.state_numpy() if (state or failed) else None,
+                "guard_failed": failed}
 
     def process(self, raw: dict) -> dict:
         """The series row of a sample ``read`` before."""
         sim = self.sim
         t = raw["time"]
         dt_int = t - self.t_last
-        imp, dn, dtn, omega = raw["imp"], raw["dn"], raw["dtn"], raw["omega"]
+        sums, omega = raw["sums"], raw["omega"]
+        imp, dn, dtn = sums["torque_impulse"], sums["diss_n"], sums["diss_t"]
         torque = imp / dt_int if dt_int > 0 else np.zeros_like(imp)
         self.work += omega * imp
         self.diss += dn + dtn
-        ke, pe, el = sim.energies(raw["state"], raw["elastic"])
-        com = sim.centre_of_mass(raw["state"][0])
+        com_x, com_y = sums["moment_x"] / sim.mass_world, sums["moment_y"] / sim.mass_world
         g = -sim.model.gravity[1]
         rev = np.zeros_like(omega) if raw["t_rot"] is None else (t - raw["t_rot"]) / self.periods
         row = {
@@ -97,17 +102,17 @@ class Probe:
             "liner_angle": raw["liner_angle"],
             "torque": torque,
             "power_torque": omega * torque,
-            "power_balance": omega * sim.mass_world * g * com[:, 0],
+            "power_balance": omega * sim.mass_world * g * com_x,
             "power_dissipation": (dn + dtn) / dt_int if dt_int > 0 else np.zeros_like(dn),
             "dissipated_normal": dn,
             "dissipated_tangential": dtn,
             "work_liner": self.work.copy(),
             "dissipated_energy": self.diss.copy(),
-            "kinetic_energy": ke,
-            "potential_energy": pe,
-            "elastic_energy": el,
-            "com_x": com[:, 0],
-            "com_y": com[:, 1],
+            "kinetic_energy": sums["kinetic"],
+            "potential_energy": sums["potential"],
+            "elastic_energy": sums["elastic"],
+            "com_x": com_x,
+            "com_y": com_y,
         }
         self.t_last = t
         self.rows.append(row)
@@ -120,45 +125,70 @@ class Probe:
         return {k: np.array([r[k] for r in self.rows]) for k in SERIES}
 
 
-SAMPLE_THREAD = None
-"""Whether a run processes its samples on a second thread (``Lag``); None: on a GPU only."""
+EVENT_SAMPLES = 10
+"""A run takes the collision events from the engine (and hands them to the writer) every this
+many samples, and at the end (the engine drains its buffer itself whenever it could fill)."""
+
+SAMPLE_LAG = None
+"""How a run does the host's work on a sample (``Lag``): "now", "defer" or "thread"; None:
+"defer" on a GPU, "now" on the CPU."""
 
 
 class Lag:
     """Runs the host's work on a sample (its row, the guards, the file) one sample behind
-    the stepping on a GPU: the work of sample k is done on a second thread while the device
-    makes the steps to sample k + 1 (the thread waits on the device with the GIL released),
-    so it costs no wall time while it is shorter than those steps.  Jobs run in order; a
-    job's exception (an ``InstabilityError`` of the guards) is raised by the next ``post``
-    or by ``close``, before anything after it is written.  On the CPU (``threaded=False``)
-    each job runs at once, where the stepping already uses the cores."""
+    the stepping on a GPU, so that it costs no wall time while it is shorter than the steps to
+    the next sample.  ``mode``:
 
-    def __init__(self, threaded: bool, device=None):
+    - "now": each job runs at once (the CPU, where the stepping already uses the cores);
+    - "defer": a job waits for the next call of ``overlap``, which the run hands to
+      ``Simulation.step``: the engine calls it once the device has the steps to the next sample
+      queued, so the job runs on this thread while the device steps (no second thread, so no
+      wait for Python's lock between the engine's calls);
+    - "thread": the job runs on a second thread while this one steps.
+
+    Jobs run in order; a job's exception (an ``InstabilityError`` of the guards) is raised by
+    the next ``post``, ``overlap`` or ``wait``, before anything after it is written."""
+
+    def __init__(self, mode: str = "now", device=None):
+        if mode not in ("now", "defer", "thread"):
+            raise ValueError(f"sample lag = {mode!r}: allowed 'now', 'defer', 'thread'")
+        self.mode = mode
         self.device = device
         self.pool = None
-        if threaded:
+        if mode == "thread":
             from concurrent.futures import ThreadPoolExecutor
 
             self.pool = ThreadPoolExecutor(1, thread_name_prefix="warpmill-sample")
         self.pending = None
 
+    def overlap(self):
+        """Run the deferred job, if any (``Simulation.step``'s ``overlap``)."""
+        if self.mode == "defer" and self.pending is not None:
+            job, self.pending = self.pending, None
+            job()
+
     def wait(self):
-        if self.pending is not None:
+        if self.mode == "defer":
+            self.overlap()
+        elif self.pending is not None:
             fut, self.pending = self.pending, None
             with streams.released(self.device):  # a batch beside others on one GPU lets them go on
                 fut.result()
 
     def post(self, job):
-        if self.pool is None:
+        if self.mode == "now":
             job()
             return
         self.wait()
-        self.pending = self.pool.submit(job)
+        self.pending = self.pool.submit(job) if self.pool is not None else job
 
     def close(self, error: bool = False):
         """Wait for the last job (``error``: the run is failing already; the job's own
-        exception is then dropped, so the first error is the one raised)."""
+        exception is then dropped, so the first error is the one raised, and a deferred job is
+        not run)."""
         try:
+            if error and self.mode == "defer":
+                self.pending = None
             self.wait()
         except BaseException:
             if not error:
@@ -222,19 +252,20 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
     probe = Probe(sim)
     events: list[np.ndarray] = []
     done = 0
+    n_samples = 0
     k0 = sim.step_index
     t_compute = time.perf_counter()
 
     retire = retirements(steps_plan)
 
-    lag = Lag(threaded=(not sim.device.is_cpu) if SAMPLE_THREAD is None else SAMPLE_THREAD, device=sim.device)
+    lag = Lag(("now" if sim.device.is_cpu else "defer") if SAMPLE_LAG is None else SAMPLE_LAG, device=sim.device)
 
     def sample_job(raw, check=True, ev=None, frame=None):
         def job():
             row = probe.process(raw)
             if writer is not None:
                 writer.append_series(row)
-            if check:
+            if check and raw["guard_failed"]:
                 guards.check(sim, raw["state"], raw["time"])  # raises InstabilityError with the cause and the step to use
             if writer is not None and ev is not None:
                 writer.append_events(ev)
@@ -245,13 +276,13 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
     def advance(end):
         """Step to step count ``end`` of the plan, sampling and writing frames at its points,
         and retiring finished worlds (``retirements``)."""
-        nonlocal done
+        nonlocal done, n_samples
         while sim.step_index - k0 < end:
             k = sim.step_index - k0
             chunk = steps_plan.chunk(k, end)
             if retire and retire[0][0] > k:
                 chunk = min(chunk, retire[0][0] - k)
-            sim.step(chunk)
+            sim.step(chunk, overlap=lag.overlap if lag.pending is not None else None)
             done += chunk
             k = sim.step_index - k0
             retiring = bool(retire) and retire[0][0] <= k
@@ -262,9 +293,10 @@ def run(scene: Scene | list[Scene], writer=None, progress=None, sim: Simulation 
             sampled = steps_plan.is_sample(k)
             framed = writer is not None and steps_plan.is_frame(k)
             if sampled:
-                raw = probe.read()
+                raw = probe.read(state=framed)
                 ev = None
-                if sim.features.events:
+                n_samples += 1
+                if sim.features.events and n_samples % EVENT_SAMPLES == 0:
                     ev = sim.take_events()
                     events.append(ev)
                 frame = (raw["time"], raw["liner_angle"], *raw["state"]) if framed else None
