@@ -74,6 +74,31 @@ def test_cuda_device_loop_equals_looks_every_two_steps(pair_list):
     assert_same_run(a, b)
 
 
+def test_cuda_device_loop_without_its_rebuild_when_that_cannot_be_captured(monkeypatch):
+    """A driver that cannot capture the loop's rebuild branch: a warning, then the loop as
+    before (the host rebuilds at each stop), the same run as its oracle."""
+    from helpers import assert_same_run
+
+    real = Simulation._loop_rebuild
+
+    def refused(self, x):
+        if self.device.is_capturing:
+            raise RuntimeError("no rebuild in a conditional branch here")
+        return real(self, x)
+
+    monkeypatch.setattr(Simulation, "_loop_rebuild", refused)
+    s = scene("slab", **{"run.device": "cuda:0", "run.events": True})
+    a = Simulation(s, device_loop=True)
+    b = Simulation(s, graphs=False)
+    b.check_every, b.trigger = a.check_every, a.trigger
+    with pytest.warns(RuntimeWarning, match="the loop's own rebuild is off"):
+        a.step(1000)
+    b.step(1000)
+    assert not a.rebuild_in_loop and a.graph_replays > 0 and a.loop_rebuilds == 0
+    assert a.n_rebuilds == b.n_rebuilds > 3
+    assert_same_run(a, b)
+
+
 @pytest.mark.parametrize("pair_list", ["full", "lanes"])
 def test_cuda_device_loop_rebuild_grows_rows_and_retires_worlds(pair_list):
     """The loop's own rebuild in the GPU's graph (hash grid, rows, copy back in a conditional

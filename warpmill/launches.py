@@ -171,11 +171,18 @@ class Launches:
         wp.copy(ctl, self._loop_host)
         key = ("loop", id(self.state), self.nlist)
         g = self._graphs.get(key)
-        while g is None and self._loop_graphs:
+        if g is not None:
+            wp.capture_launch(g)
+            self.graph_replays += 1
+            return
+        while self._loop_graphs:
             try:
                 with streams.capture_guard(self.device), wp.ScopedCapture(device=self.device) as cap:
                     wp.capture_while(ctl, self._loop_body, a=self.state, b=self.state_next)
-                g = self._graphs[key] = cap.graph
+                wp.capture_launch(cap.graph)  # its first launch instantiates it: a failure there is the capture's
+                self._graphs[key] = cap.graph
+                self.graph_replays += 1
+                return
             except Exception as e:  # noqa: BLE001  (a driver without conditional graph nodes)
                 if self.rebuild_in_loop:  # first without the rebuild branch (the host rebuilds)
                     what, self.rebuild_in_loop = "the loop's own rebuild is off (the host rebuilds)", False
@@ -183,11 +190,7 @@ class Launches:
                     what, self._loop_graphs = "its condition is read on the host each iteration", False
                 warnings.warn(f"capture of the device loop failed on {self.device} ({type(e).__name__}: {e}); "
                               f"{what}", RuntimeWarning, stacklevel=4)
-        if g is not None:
-            wp.capture_launch(g)
-            self.graph_replays += 1
-        else:
-            wp.capture_while(ctl, self._loop_body, a=self.state, b=self.state_next)
+        wp.capture_while(ctl, self._loop_body, a=self.state, b=self.state_next)
 
     def _loop_steps(self, n_steps: int, overlap=None):
         """``step`` with the device loop: pairs of steps on the device, the host's look at the
