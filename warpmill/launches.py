@@ -210,8 +210,11 @@ class Launches:
                 k = 2 * int(ctl[LOOP_DONE])
                 self.graph_steps += k if not self.device.is_cpu else 0
                 self.loop_stops += 1
-                self.n_rebuilds += int(ctl[LOOP_REBUILDS])
-                self.loop_rebuilds += int(ctl[LOOP_REBUILDS])
+                made = int(ctl[LOOP_REBUILDS])
+                self.n_rebuilds += made
+                self.loop_rebuilds += made
+                for name in ("grid_points", "hash_grid_build", "build_list_grid", "list_commit"):
+                    self.launch_counts[name] += made
             else:
                 k = min(2, n_steps - done)
                 a, b = self.state, self.state_next
