@@ -46,8 +46,9 @@ def _in_time(fn, limit=300.0):
     return box["out"]
 
 
-def test_batches_side_by_side_give_what_each_gives_alone(monkeypatch):
-    monkeypatch.setattr(run_mod, "SAMPLE_LAG", "thread")  # a sample thread's waits let go too
+@pytest.mark.parametrize("lag", ["thread", "defer"])
+def test_batches_side_by_side_give_what_each_gives_alone(monkeypatch, lag):
+    monkeypatch.setattr(run_mod, "SAMPLE_LAG", lag)  # a GPU's ways: a sample thread's waits let go too
     log: list[str] = []
     alone = [_job(b, k, []) () for k, b in enumerate(_batches())]
     jobs = [_job(b, k, log) for k, b in enumerate(_batches())]
