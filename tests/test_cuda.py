@@ -116,6 +116,11 @@ def test_cuda_device_loop_rebuild_grows_rows_and_retires_worlds(pair_list):
 def test_cuda_engine_defaults_from_the_environment(monkeypatch):
     from warpmill.engine import GPU_ENGINE_ENV
 
+    monkeypatch.delenv(GPU_ENGINE_ENV, raising=False)
+    plain = Simulation(scene("2d", **{"run.device": "cuda:0"}))  # the GPU's own defaults
+    assert plain.pair_list == "lanes" and plain.device_loop and plain.rebuild_in_loop
+    assert plain.list_layout == "rows"
+
     monkeypatch.setenv(GPU_ENGINE_ENV, "pair_list=lanes,device_loop=1,list_layout=columns")
     sim = Simulation(scene("2d", **{"run.device": "cuda:0"}))
     assert sim.features.row_lanes > 1 and sim.device_loop and sim.list_layout == "columns"

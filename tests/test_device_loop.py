@@ -156,3 +156,14 @@ def test_one_thread_options_take_one_thread_when_the_threads_are_auto():
     assert Simulation(s, pair_list="lanes").threads == 1
     with pytest.raises(ValueError, match="pair_list = 'lanes' runs on one thread"):
         Simulation(s, pair_list="lanes", threads=2)
+
+
+def test_gpu_pair_list_default_by_size():
+    """A GPU lists pairs by lanes below GPU_LANES_MAX_BALLS balls and in full rows at or above
+    it; the environment's choice wins on both sides."""
+    from warpmill.engine import GPU_LANES_MAX_BALLS, gpu_pair_list
+
+    assert gpu_pair_list(1, {}) == gpu_pair_list(GPU_LANES_MAX_BALLS - 1, {}) == "lanes"
+    assert gpu_pair_list(GPU_LANES_MAX_BALLS, {}) == gpu_pair_list(10**6, {}) == "full"
+    assert gpu_pair_list(10, {"pair_list": "full"}) == "full"
+    assert gpu_pair_list(10**6, {"pair_list": "lanes"}) == "lanes"

@@ -63,7 +63,20 @@ GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows"
 the list split over lanes with the device's own loop took 14.8-15.0 and 19.6-20.4 us a step
 against 19.0-19.2 and 28.9-29.2 for the full list with the host's look every K steps; rows by
 columns gained nothing (15.1-15.5, 20.7-20.9).  The full study ran on them
-(``docs/results/study/gpu_h200_2026-12-20``)."""
+(``docs/results/study/gpu_h200_2026-12-20``).  Lanes only below ``GPU_LANES_MAX_BALLS``."""
+GPU_LANES_MAX_BALLS = 50_000
+"""A GPU lists pairs by lanes (``pair_list="lanes"``) below this many balls and in full rows at
+or above it (``gpu_pair_list``).  Lanes shorten a thread's chain of loads, which bounds a step of
+a few thousand balls (its latency, the study's batches: measured faster); they add the lanes'
+sums to a step's memory traffic, which bounds a step of 1e5-1e6 balls (``bench --big`` measured
+the full rows: 1.20e9 and 1.56e9 particle-steps/s on an H200, lanes not yet)."""
+
+
+def gpu_pair_list(n_balls: int, env: dict) -> str:
+    """The GPU's default pair list for a batch of ``n_balls`` balls (``GPU_ENGINE_ENV`` first)."""
+    if "pair_list" in env:
+        return env["pair_list"]
+    return GPU_DEFAULTS["pair_list"] if n_balls < GPU_LANES_MAX_BALLS else "full"
 
 
 def gpu_engine_defaults() -> dict:
@@ -178,7 +191,7 @@ class Simulation(ReadOut, FlagLooks, Launches):
         self.device = wp.get_device(device or self.scenes[0].run.device)
         env = {} if self.device.is_cpu else gpu_engine_defaults()
         if pair_list is None:
-            pair_list = "half" if self.device.is_cpu else env.get("pair_list", GPU_DEFAULTS["pair_list"])
+            pair_list = "half" if self.device.is_cpu else gpu_pair_list(m.n_balls, env)
         if device_loop is None:
             # the GPU's default, unless the caller chose an option of the host's look every K steps
             k_look = graphs is not None or pipeline is not None or lazy_flags is not None
