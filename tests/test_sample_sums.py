@@ -22,17 +22,18 @@ def _oracle(sim):
             "moment_z": com[:, 2] * sim.mass_world}
 
 
-@pytest.mark.parametrize("dim", ["2d", "3d"])
-def test_sample_sums_equal_the_host_sums(dim):
-    assert_sample_sums_equal_the_host_sums(dim, "cpu")
+@pytest.mark.parametrize("dim,precision", [("2d", "float32"), ("3d", "float32"), ("slab", "float64")])
+def test_sample_sums_equal_the_host_sums(dim, precision):
+    assert_sample_sums_equal_the_host_sums(dim, "cpu", precision)
 
 
-def assert_sample_sums_equal_the_host_sums(dim, device):
+def assert_sample_sums_equal_the_host_sums(dim, device, precision="float32"):
     """Worlds of more balls than a chunk (several chunks each) and of fewer, turning: every sum
     per world as the host computes it, the accumulators zeroed by either read."""
-    size = {"2d": 0.01, "3d": 0.03}[dim]
+    size = {"2d": 0.01, "3d": 0.03, "slab": 0.02}[dim]
     scenes = [scene(dim, **{"media.diameter": size, "media.filling_percent": f, "run.seed": k,
-                            "mill.speed_percent_critical": 60 + 10 * k, "run.device": device})
+                            "mill.speed_percent_critical": 60 + 10 * k, "run.device": device,
+                            "run.precision": precision})
               for k, f in enumerate((30.0, 8.0, 30.0))]
     a, b = (Simulation(scenes, threads=1) for _ in range(2))
     counts = np.bincount(a.model.ball_world)
