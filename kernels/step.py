@@ -40,6 +40,31 @@ def make_step_funcs(feat: Features):
     T = make_types(feat)
 
     @wp.func
+    def near_liner(i: int, w: int, xi: vec3, ri: float_t, model: T.Model, walls: T.WallContacts) -> bool:
+        """Whether ball i must visit its liner this step: it may touch the shell or a lifter
+        (its centre beyond the lifter tops' or the shell's radius less its own, with a margin
+        of 1e-6 of it for the round-off of the square root the contact test takes), an end
+        wall, or it holds a liner contact from the last step (which ends now, freeing its slot).
+        Every other ball has nothing to do there (``kernels/walls.py``), and most of a charge is
+        such balls."""
+        if wp.static(feat.endwalls):
+            if xi[2] < ri or xi[2] > model.world_length[w] - ri:  # the end walls' own tests
+                return True
+        reach = model.world_inner_r[w]
+        if wp.static(feat.shell):
+            if model.world_shell_r[w] > float_t(0.0):
+                reach = wp.min(reach, model.world_shell_r[w])
+        reach = reach - ri
+        rho2 = xi[0] * xi[0] + xi[1] * xi[1]
+        if reach <= float_t(0.0) or rho2 >= reach * reach * float_t(1.0 - 2.0e-6):
+            return True
+        if wp.static(feat.liner_slots):
+            for k in range(walls.wall_id.shape[1]):
+                if walls.wall_id[i, k] >= 0:
+                    return True
+        return False
+
+    @wp.func
     def step_ball(
         i: int,
         flag_slot: int,
@@ -89,8 +114,9 @@ def make_step_funcs(feat: Features):
             acc = f.ball_ball(i, w, xi, vc, wc, ri, mi, period, model.material[w * 2 + PAIR_BALL_BALL], model,
                               state_in, nlist, acc_out, flag_slot, t_now, acc)
         if wp.static(feat.shell or feat.segments or feat.endwalls):
-            acc = f.ball_liner(i, w, xi, vc, wc, ri, mi, state_in.liner_cs[w], omega, model.material[w * 2 + PAIR_BALL_LINER], model,
-                               walls, acc_out, flag_slot, t_now, acc)
+            if near_liner(i, w, xi, ri, model, walls):
+                acc = f.ball_liner(i, w, xi, vc, wc, ri, mi, state_in.liner_cs[w], omega,
+                                   model.material[w * 2 + PAIR_BALL_LINER], model, walls, acc_out, flag_slot, t_now, acc)
 
         x_new, v_new, w_new = integrate(xi, vi, wi, acc.force, acc.torque, model.inv_mass[i],
                                         model.inv_inertia[i], dt, period)
