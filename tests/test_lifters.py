@@ -24,7 +24,7 @@ import pytest
 from helpers import scene, sphere_mass
 from warpmill.engine import Simulation
 from warpmill.geometry import build_liner
-from warpmill.schema import KIND_BALL_LIFTER
+from warpmill.schema import KIND_BALL_LIFTER, KIND_BALL_SHELL
 
 R = 0.2  # shell radius [m] (SPEC §1: D = 0.4 m)
 KN = 4.0e5  # ball-wall normal stiffness [N/m] (SPEC Table 1)
@@ -349,3 +349,24 @@ def test_state_carries_the_liner_rotation_of_its_step():
     sim.set_omega([-3.0, 11.0])
     sim.step(5)
     check()
+
+
+def test_contact_that_ends_far_from_the_liner_frees_its_slot():
+    """A ball touching the plain shell and flying inward leaves the liner's reach in one step
+    (the step kernel then skips the liner's contact tests for it, ``kernels/step.near_liner``):
+    its liner slot must still be freed and its impact event closed at that step."""
+    d, delta, speed = 0.030, 1.0e-5, 2.0
+    r = d / 2
+    sc = scene("2d", **{"mill.gravity": 0.0, "mill.speed_percent_critical": 0.0, "liner.kind": "plain",
+                        "media.diameter": d, "materials.ball_liner.kn": KN, "run.events": True})
+    rho = R - r + delta  # pressed delta into the shell at 6 o'clock, moving up at ``speed``
+    sim = Simulation(sc, positions=[[0.0, -rho, 0.0]], velocities=[[0.0, speed, 0.0]], overlaps="allow",
+                     threads=1)
+    assert speed * sim.dt > 2 * delta  # one step takes it out of the shell's reach (R - r)
+    sim.step(1)
+    assert (sim.walls.wall_id.numpy()[0] >= 0).sum() == 1  # the touch holds a slot
+    sim.step(1)
+    assert sim.state_numpy()[0][0, 1] > -(R - r)
+    assert np.all(sim.walls.wall_id.numpy()[0] < 0)  # freed
+    ev = sim.take_events()  # closed (not still open)
+    assert len(ev) == 1 and ev["kind"][0] == KIND_BALL_SHELL and ev["t1"][0] > ev["t0"][0] >= 0
