@@ -1,6 +1,7 @@
 """A/B timing of two revisions of the engine on one settled bench case, in alternating processes.
 
     .venv/bin/python benchmarks/ab_kernel.py REV_A REV_B [--case "2d 10 mm"] [--rounds 8] [--steps 150] [--repeats 15]
+                                             [--frozen]
 
 A noisy or drifting machine (a shared VM) moves a timing by tens of percent from one minute to
 the next, so two timings taken minutes apart compare nothing.  Here each round runs A and then
@@ -39,6 +40,12 @@ sim.set_liner_angle(ch["theta"])
 sim.step(300)
 n = int(sys.argv[2])
 best = float("inf")
+if sys.argv[4] == "frozen":  # the step's kernels on one frozen state (Simulation.kernel_times)
+    for _ in range(int(sys.argv[3])):
+        t = sim.kernel_times(repeats=n)
+        best = min(best, t.get("pairs", 0.0) + t.get("rows", 0.0) + t["step"])
+    print(json.dumps({"ns_per_ball_step": 1e9 * best / sim.model.n_balls, "rebuilds": 0}))
+    sys.exit(0)
 for _ in range(int(sys.argv[3])):  # the fastest of many short windows: bursts of a busy host fall out
     t0 = time.perf_counter()
     sim.step(n)
@@ -65,10 +72,10 @@ def package_of(rev: str, into: Path) -> Path:
     return pkg
 
 
-def time_once(site: Path, case: str, steps: int, repeats: int) -> dict:
+def time_once(site: Path, case: str, steps: int, repeats: int, mode: str = "steps") -> dict:
     env = dict(os.environ, PYTHONPATH=str(site))
-    r = subprocess.run([sys.executable, "-c", TIMER, case, str(steps), str(repeats)], env=env, capture_output=True, text=True,
-                       check=True)
+    r = subprocess.run([sys.executable, "-c", TIMER, case, str(steps), str(repeats), mode], env=env,
+                       capture_output=True, text=True, check=True)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
@@ -80,6 +87,9 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=8)
     ap.add_argument("--steps", type=int, default=150, help="steps in one timed window")
     ap.add_argument("--repeats", type=int, default=15, help="timed windows a process (the fastest counts)")
+    ap.add_argument("--frozen", action="store_true",
+                    help="time the step's kernels on one frozen state (Simulation.kernel_times, --steps launches "
+                         "a window) instead of stepping: no rebuilds, no drift of the charge between A and B")
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as d:
         # one folder per side, so that A = B (the noise of the method) works too
@@ -87,7 +97,8 @@ def main(argv=None):
         ratios, rows = [], []
         for k in range(a.rounds):
             order = ("a", "b") if k % 2 == 0 else ("b", "a")
-            t = {side: time_once(sites[side], a.case, a.steps, a.repeats) for side in order}
+            t = {side: time_once(sites[side], a.case, a.steps, a.repeats, "frozen" if a.frozen else "steps")
+                 for side in order}
             ta, tb = t["a"]["ns_per_ball_step"], t["b"]["ns_per_ball_step"]
             ratios.append(tb / ta)
             rows.append({"round": k, "a_ns": ta, "b_ns": tb, "b_over_a": tb / ta})
