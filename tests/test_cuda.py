@@ -79,14 +79,14 @@ def test_cuda_device_loop_without_its_rebuild_when_that_cannot_be_captured(monke
     before (the host rebuilds at each stop), the same run as its oracle."""
     from helpers import assert_same_run
 
-    real = Simulation._loop_rebuild
+    real = wp.capture_if
 
-    def refused(self, x):
-        if self.device.is_capturing:
-            raise RuntimeError("no rebuild in a conditional branch here")
-        return real(self, x)
+    def refused(condition, *args, **kwargs):  # as Warp refuses a branch where the driver has none
+        if condition.device.is_capturing:
+            raise RuntimeError("no conditional branch in a graph here")
+        return real(condition, *args, **kwargs)
 
-    monkeypatch.setattr(Simulation, "_loop_rebuild", refused)
+    monkeypatch.setattr(wp, "capture_if", refused)
     s = scene("slab", **{"run.device": "cuda:0", "run.events": True})
     a = Simulation(s, device_loop=True)
     b = Simulation(s, graphs=False)
