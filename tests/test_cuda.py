@@ -114,7 +114,7 @@ def test_cuda_device_loop_rebuild_grows_rows_and_retires_worlds(pair_list):
 
 
 def test_cuda_engine_defaults_from_the_environment(monkeypatch):
-    from warpmill.engine import GPU_ENGINE_ENV
+    from warpmill.gpu_defaults import GPU_ENGINE_ENV
 
     monkeypatch.delenv(GPU_ENGINE_ENV, raising=False)
     plain = Simulation(scene("2d", **{"run.device": "cuda:0"}))  # the GPU's own defaults

@@ -125,7 +125,7 @@ def test_tables_stored_by_columns_run_as_by_rows(dim, pair_list, threads):
 def test_gpu_engine_defaults_from_the_environment(monkeypatch):
     """WARPMILL_GPU_ENGINE sets a GPU's engine defaults (the CPU ignores it); a bad entry names
     the variable, the key and the allowed values."""
-    from warpmill.engine import GPU_ENGINE_ENV, gpu_engine_defaults
+    from warpmill.gpu_defaults import GPU_ENGINE_ENV, gpu_engine_defaults
 
     monkeypatch.delenv(GPU_ENGINE_ENV, raising=False)
     assert gpu_engine_defaults() == {}
@@ -161,7 +161,7 @@ def test_one_thread_options_take_one_thread_when_the_threads_are_auto():
 def test_gpu_pair_list_default_by_size():
     """A GPU lists pairs by lanes below GPU_LANES_MAX_BALLS balls and in full rows at or above
     it; the environment's choice wins on both sides."""
-    from warpmill.engine import GPU_LANES_MAX_BALLS, gpu_pair_list
+    from warpmill.gpu_defaults import GPU_LANES_MAX_BALLS, gpu_pair_list
 
     assert gpu_pair_list(1, {}) == gpu_pair_list(GPU_LANES_MAX_BALLS - 1, {}) == "lanes"
     assert gpu_pair_list(GPU_LANES_MAX_BALLS, {}) == gpu_pair_list(10**6, {}) == "full"

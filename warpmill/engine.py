@@ -33,6 +33,7 @@ from .event_log import EventLog
 from .threads import Split
 from .model import Model, build_model, per_world
 from .flags import DRAIN_EVERY, FlagLooks
+from .gpu_defaults import GPU_DEFAULTS, gpu_engine_defaults, gpu_pair_list
 from .launches import Launches
 from .readout import ReadOut
 from .scene import Scene
@@ -50,51 +51,6 @@ SMALL_MILL_STEPS = 32
 PIPELINE_DEFAULT = False
 """Whether a GPU run looks at its flags pipelined (``Simulation(pipeline=...)``) by default: off
 until it has run on a GPU (tested on the CPU; tests/test_cuda.py has its GPU test)."""
-
-GPU_ENGINE_ENV = "WARPMILL_GPU_ENGINE"
-"""Environment variable with the GPU's engine defaults, for timing them in whole runs and sweeps
-without a code change: comma-separated ``pair_list=full|lanes``, ``device_loop=0|1``,
-``list_layout=rows|columns`` (what a Simulation on a CUDA device takes when the caller passes
-None; the CPU ignores it)."""
-GPU_ENGINE_CHOICES = {"pair_list": ("full", "lanes"), "device_loop": ("0", "1"), "list_layout": ("rows", "columns")}
-GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows"}
-"""The GPU's engine defaults, from ``benchmarks/gpu_lanes.py`` on an H200 (2026-12-20,
-``benchmarks/results_h200_gpu_lanes_2026-12-20.log``; the study's 2d 10 and 30 mm batches, 36 worlds):
-the list split over lanes with the device's own loop took 14.8-15.0 and 19.6-20.4 us a step
-against 19.0-19.2 and 28.9-29.2 for the full list with the host's look every K steps; rows by
-columns gained nothing (15.1-15.5, 20.7-20.9).  The full study ran on them
-(``docs/results/study/gpu_h200_2026-12-20``).  Lanes only below ``GPU_LANES_MAX_BALLS``."""
-GPU_LANES_MAX_BALLS = 50_000
-"""A GPU lists pairs by lanes (``pair_list="lanes"``) below this many balls and in full rows at
-or above it (``gpu_pair_list``).  Lanes shorten a thread's chain of loads, which bounds a step of
-a few thousand balls (its latency, the study's batches: measured faster); they add the lanes'
-sums to a step's memory traffic, which bounds a step of 1e5-1e6 balls (``bench --big`` measured
-the full rows: 1.20e9 and 1.56e9 particle-steps/s on an H200, lanes not yet)."""
-
-
-def gpu_pair_list(n_balls: int, env: dict) -> str:
-    """The GPU's default pair list for a batch of ``n_balls`` balls (``GPU_ENGINE_ENV`` first)."""
-    if "pair_list" in env:
-        return env["pair_list"]
-    return GPU_DEFAULTS["pair_list"] if n_balls < GPU_LANES_MAX_BALLS else "full"
-
-
-def gpu_engine_defaults() -> dict:
-    """The engine defaults set by ``WARPMILL_GPU_ENGINE`` (empty when unset); a bad entry
-    raises ValueError naming the variable, the key and the allowed values."""
-    raw = os.environ.get(GPU_ENGINE_ENV, "").strip()
-    out = {}
-    for part in filter(None, (p.strip() for p in raw.split(","))):
-        key, _, val = part.partition("=")
-        key, val = key.strip(), val.strip()
-        if key not in GPU_ENGINE_CHOICES:
-            raise ValueError(f"{GPU_ENGINE_ENV}: {key!r} is not an engine option; allowed: "
-                             f"{', '.join(GPU_ENGINE_CHOICES)}")
-        if val not in GPU_ENGINE_CHOICES[key]:
-            raise ValueError(f"{GPU_ENGINE_ENV}: {key} = {val!r}; allowed: {', '.join(GPU_ENGINE_CHOICES[key])}")
-        out[key] = val == "1" if key == "device_loop" else val
-    return out
-
 
 TWO_THREAD_MIN_BALLS = 6000
 """Below this many balls a second CPU thread costs more than it saves: a hand-off
@@ -136,7 +92,7 @@ class Simulation(ReadOut, FlagLooks, Launches):
     every K steps; the trigger is lowered by two steps' travel; the GPU default, unless
     ``graphs``, ``pipeline`` or ``lazy_flags`` is given: options of the host's look every K
     steps), ``list_layout`` ("rows": the list rows and liner slots stored row by row; "columns":
-    column by column, read coalesced by a GPU).  The GPU's defaults (``GPU_DEFAULTS``, measured)
+    column by column, read coalesced by a GPU).  The GPU's defaults (``warpmill/gpu_defaults.py``, measured)
     of the last three can be set by the environment (``GPU_ENGINE_ENV``).
 
     ``warpmill.Simulation`` is this class.  Build the engine, step it yourself, read the
