@@ -387,18 +387,14 @@ class Simulation(ReadOut, FlagLooks, Launches):
         while True:
             old, new = self.lists[self.nlist], self.lists[1 - self.nlist]
             if self.neighbor == "grid":
-                wp.launch(self.k_grid_points, dim=m.n_balls, device=self.device,
-                          inputs=[x, self.dmodel.ball_world, self.world_origin, self.grid_pts])
-                self.grid.build(self.grid_pts, self.grid_cell)
+                self._hash_grid(x)
                 self.launch_counts["grid_points"] += 1
                 self.launch_counts["hash_grid_build"] += 1
                 kernel = self.k_build_grid
 
                 def launch(off, cnt, slot):
                     self.launch_counts["build_list_grid"] += 1
-                    wp.launch(self.k_build_grid, dim=cnt, device=self.device, inputs=[
-                        self.grid.id, off, self.dmodel, ft(self.r_max), ft(m.skin), x, self.grid_pts, old, new,
-                        self.walls.x_build])
+                    self._grid_rows(x, old, new, off, cnt)
             else:
                 kernel = self.k_build_brute
 
@@ -419,6 +415,20 @@ class Simulation(ReadOut, FlagLooks, Launches):
             self._grow_neighbors(max_count + 4)
         self.nlist = 1 - self.nlist
         self.n_rebuilds += 1
+
+    def _hash_grid(self, x):
+        """The hash grid of positions ``x`` (each world at its offset in the grid's space)."""
+        wp.launch(self.k_grid_points, dim=self.model.n_balls, device=self.device,
+                  inputs=[x, self.dmodel.ball_world, self.world_origin, self.grid_pts])
+        self.grid.build(self.grid_pts, self.grid_cell)
+
+    def _grid_rows(self, x, old, new, off: int, cnt: int):
+        """Rows off .. off + cnt - 1 of list ``new`` from the hash grid of ``x``, histories
+        carried from list ``old``, and those balls' build positions."""
+        ft = self.float_t
+        wp.launch(self.k_build_grid, dim=cnt, device=self.device, inputs=[
+            self.grid.id, off, self.dmodel, ft(self.r_max), ft(self.model.skin), x, self.grid_pts, old, new,
+            self.walls.x_build])
 
     def _set_pair_order(self, n_active: int, counts: np.ndarray | None = None):
         """The pair-sum part of each ball, the order the pair pass runs the active balls in (part
@@ -472,9 +482,7 @@ class Simulation(ReadOut, FlagLooks, Launches):
             graph = self._graph(k) if self.graphs and self.launch_counts["step"] else None
             if graph is not None:
                 wp.capture_launch(graph)
-                if overlap is not None and not self.device.is_cpu:
-                    overlap, work = None, overlap
-                    work()
+                overlap = self._overlap_now(overlap)  # while the device runs the graph
                 self.launch_counts["step"] += k
                 if self.k_pairs is not None:
                     self.launch_counts["pairs"] += k

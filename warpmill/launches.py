@@ -142,14 +142,11 @@ class Launches:
         """The device loop's rebuild of the Verlet list from positions ``x`` (``kernels/loop.py``):
         the hash grid, the rows built into the other list from the current one (histories
         carried, as ``build_neighbors``), then copied back when none overflowed."""
-        m, ft, dev = self.model, self.float_t, self.device
+        dev = self.device
         cur, new = self.lists[self.nlist], self.lists[1 - self.nlist]
         n = self.n_active
-        wp.launch(self.k_grid_points, dim=m.n_balls, device=dev,
-                  inputs=[x, self.dmodel.ball_world, self.world_origin, self.grid_pts])
-        self.grid.build(self.grid_pts, self.grid_cell)
-        wp.launch(self.k_build_grid, dim=n, device=dev, inputs=[
-            self.grid.id, 0, self.dmodel, ft(self.r_max), ft(m.skin), x, self.grid_pts, cur, new, self.walls.x_build])
+        self._hash_grid(x)
+        self._grid_rows(x, cur, new, 0, n)
         list_max, list_commit = make_list_commit(self.features)
         wp.launch(list_max, dim=n, device=dev, inputs=[new, self._flags])
         wp.launch(list_commit, dim=n, device=dev, inputs=[new, cur, self._flags])
@@ -192,6 +189,14 @@ class Launches:
                               f"{what}", RuntimeWarning, stacklevel=4)
         wp.capture_while(ctl, self._loop_body, a=self.state, b=self.state_next)
 
+    def _overlap_now(self, overlap):
+        """Run ``step``'s ``overlap`` now when the device has work queued (a GPU) and return None;
+        on the CPU keep it for the end of the call."""
+        if overlap is not None and not self.device.is_cpu:
+            overlap()
+            return None
+        return overlap
+
     def _loop_steps(self, n_steps: int, overlap=None):
         """``step`` with the device loop: pairs of steps on the device, the host's look at the
         flags (a rebuild, slot growth, a drain) whenever the loop stops; an odd last step (and
@@ -202,9 +207,7 @@ class Launches:
             looped = bool(pairs and self.launch_counts["step"])
             if looped:
                 self._loop_run(pairs)
-                if overlap is not None and not self.device.is_cpu:  # while the device loops
-                    overlap, work = None, overlap
-                    work()
+                overlap = self._overlap_now(overlap)  # while the device loops
                 self._check_flags()  # waits for the loop; its flags copy holds the pairs made
                 ctl = self._flags.numpy() if self.device.is_cpu else self._flags_np
                 k = 2 * int(ctl[LOOP_DONE])

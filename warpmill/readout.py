@@ -7,7 +7,9 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from . import streams
+from warpmill.kernels.sample import CHUNK, SUMS, make_sample_kernel
+
+from . import guards, streams
 
 
 class ReadOut:
@@ -135,10 +137,6 @@ class ReadOut:
         then set back to zero, as ``take_accumulators``; the energies of ``energies``; the mass
         moments, the centre of mass times the world's mass; the balls failing a guard's test).
         One launch and one copy of a few numbers per ``CHUNK`` balls, however many balls."""
-        from warpmill.kernels.sample import CHUNK, SUMS, make_sample_kernel
-
-        from . import guards
-
         sm = getattr(self, "_sample", None)
         if sm is None:
             m, dev = self.model, self.device
@@ -155,13 +153,14 @@ class ReadOut:
             sm = self._sample = {
                 "kernel": make_sample_kernel(self.features), "worlds": np.array(worlds),
                 "inputs": [wp.array(np.array(starts, np.int32), dtype=wp.int32, device=dev), self.dmodel],
-                "tables": [wp.vec3d(*m.gravity), wp.array(m.mass, dtype=f64, device=dev), wp.array(m.inertia, dtype=f64, device=dev), wp.array(bound, dtype=f64, device=dev),
-                           wp.array(limit, dtype=f64, device=dev), int(m.features.endwalls), out],
-                "host": out if dev.is_cpu else wp.zeros(out.shape, dtype=f64, device="cpu", pinned=True)}
+                "tables": [wp.vec3d(*m.gravity), wp.array(m.mass, dtype=f64, device=dev),
+                           wp.array(m.inertia, dtype=f64, device=dev), wp.array(bound, dtype=f64, device=dev),
+                           wp.array(limit, dtype=f64, device=dev), int(m.features.endwalls)],
+                "out": out, "host": out if dev.is_cpu else wp.zeros(out.shape, dtype=f64, device="cpu", pinned=True)}
         wp.launch(sm["kernel"], dim=len(sm["worlds"]), device=self.device,
-                  inputs=sm["inputs"] + [self.state, self.acc] + sm["tables"])
+                  inputs=sm["inputs"] + [self.state, self.acc] + sm["tables"] + [sm["out"]])
         if not self.device.is_cpu:
-            wp.copy(sm["host"], sm["tables"][-1])
+            wp.copy(sm["host"], sm["out"])
             streams.wait_stream(self.device)  # the one wait of a sample
         part = sm["host"].numpy()
         nw = self.model.n_worlds
