@@ -30,6 +30,7 @@ def main(argv=None):
     ap.add_argument("--speed", type=float, default=10.0)
     ap.add_argument("--worlds", type=int, default=16)
     ap.add_argument("--rounds", type=int, default=4)
+    ap.add_argument("--variants", nargs="+", help="only these variants (default: all)")
     a = ap.parse_args(argv)
     from warpmill.engine import Simulation
     from warpmill.report.study import study_scenes
@@ -56,6 +57,8 @@ def main(argv=None):
                 "no friction": ([s.with_overrides(["run.events=false", "materials.ball_ball.friction=0",
                                                    "materials.ball_liner.friction=0"])], ()),
                 "plain shell": ([s.with_overrides(['liner.kind="plain"'])], ()), "no liner": ([s], ("liner",))}
+    if a.variants:
+        variants = {k: variants[k] for k in a.variants}
     sims = {}
     for name, (sc, off) in variants.items():
         sim = Simulation(sc * W, threads=1, positions=per(x), velocities=per(v), spins=per(w), compile_out=off,

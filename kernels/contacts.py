@@ -55,7 +55,7 @@ def make_common(feat: Features) -> Common:
     """The ``Common`` functions for the scene's features."""
     float_t = feat.float_t
     vec3 = feat.vec3
-    ContactOut, contact_law = make_law(float_t, feat.friction, feat.clip_normal)
+    ContactOut, contact_law = make_law(float_t, feat.friction, feat.clip_normal, feat.dim)
 
     @wp.struct
     class Accum:

@@ -28,13 +28,16 @@ import warp as wp
 
 
 @functools.cache
-def make_law(float_t, friction: bool, clip_normal: bool):
+def make_law(float_t, friction: bool, clip_normal: bool, dim: int = 3):
     """Build the contact law for scalar type ``float_t`` (wp.float32 / wp.float64).
 
-    ``friction`` False compiles out the tangential spring, dashpot and slider.
+    ``friction`` False compiles out the tangential spring, dashpot and slider.  ``dim`` 2: the
+    law's vectors lie in the plane, so it computes on their two components (its arguments
+    and ``ContactOut`` stay 3-vectors with z = 0).
     Returns ``(ContactOut, contact_law)``.
     """
     vec3 = wp.types.vector(3, dtype=float_t)
+    vec = wp.types.vector(dim, dtype=float_t)
 
     @wp.struct
     class ContactOut:
@@ -50,11 +53,11 @@ def make_law(float_t, friction: bool, clip_normal: bool):
         """Elastic energy stored in the contact after the step [J]."""
 
     @wp.func
-    def contact_law(
-        n: vec3,
+    def law(
+        n: vec,
         overlap: float_t,
-        v_rel: vec3,
-        hist: vec3,
+        v_rel: vec,
+        hist: vec,
         m_eff: float_t,
         k_n: float_t,
         k_s: float_t,
@@ -63,13 +66,12 @@ def make_law(float_t, friction: bool, clip_normal: bool):
         mu: float_t,
         clip: float_t,
         dt: float_t,
-    ) -> ContactOut:
+    ):
         """n: unit normal from partner to ball; overlap > 0 [m]; v_rel: ball velocity
         relative to the partner at the contact point [m/s]; hist: xi [m]; damp_n, damp_t:
         2 zeta sqrt(k_n), 2 zeta sqrt(k_s) (``Material``)."""
         zero = float_t(0.0)
         half = float_t(0.5)
-        out = ContactOut()
         vn = wp.dot(v_rel, n)
         v_app = -vn
         # one square root serves both dashpots: c = 2 zeta sqrt(m* k) = damp sqrt(m*)
@@ -79,11 +81,11 @@ def make_law(float_t, friction: bool, clip_normal: bool):
         if wp.static(clip_normal):
             if clip > zero:
                 f_n = wp.max(f_n, zero)
-        out.diss_n = (f_n - k_n * overlap) * v_app * dt
-        out.energy = half * k_n * overlap * overlap
+        diss_n = (f_n - k_n * overlap) * v_app * dt
+        energy = half * k_n * overlap * overlap
         force = n * f_n
-        out.hist = vec3(zero, zero, zero)
-        out.diss_t = zero
+        hist_out = vec()
+        diss_t = zero
         if wp.static(friction):
             v_t = v_rel - n * vn
             # rotate the spring onto the tangent plane, keeping its length (skipped while it is zero)
@@ -108,14 +110,53 @@ def make_law(float_t, friction: bool, clip_normal: bool):
                 if k_s > zero:
                     h_new = f_t * (float_t(-1.0) / k_s)
                 else:
-                    h_new = vec3(zero, zero, zero)
+                    h_new = vec()
             e_old = half * k_s * h_len2
             e_new = half * k_s * wp.dot(h_new, h_new)
-            out.diss_t = -wp.dot(f_t, v_t) * dt - (e_new - e_old)
-            out.energy = out.energy + e_new
-            out.hist = h_new
+            diss_t = -wp.dot(f_t, v_t) * dt - (e_new - e_old)
+            energy = energy + e_new
+            hist_out = h_new
             force = force + f_t
-        out.force = force
+        return force, hist_out, diss_n, diss_t, energy
+
+    @wp.func
+    def to_law(a: vec3) -> vec:
+        if wp.static(dim == 2):
+            return vec(a[0], a[1])
+        else:
+            return a
+
+    @wp.func
+    def from_law(a: vec) -> vec3:
+        if wp.static(dim == 2):
+            return vec3(a[0], a[1], float_t(0.0))
+        else:
+            return a
+
+    @wp.func
+    def contact_law(
+        n: vec3,
+        overlap: float_t,
+        v_rel: vec3,
+        hist: vec3,
+        m_eff: float_t,
+        k_n: float_t,
+        k_s: float_t,
+        damp_n: float_t,
+        damp_t: float_t,
+        mu: float_t,
+        clip: float_t,
+        dt: float_t,
+    ) -> ContactOut:
+        """``law`` on 3-vectors (see ``law``)."""
+        force, h, diss_n, diss_t, energy = law(to_law(n), overlap, to_law(v_rel), to_law(hist), m_eff, k_n, k_s,
+                                                damp_n, damp_t, mu, clip, dt)
+        out = ContactOut()
+        out.force = from_law(force)
+        out.hist = from_law(h)
+        out.diss_n = diss_n
+        out.diss_t = diss_t
+        out.energy = energy
         return out
 
     return ContactOut, contact_law
