@@ -16,6 +16,12 @@ step 44.1 ns a ball; without events 80.1 / 43.7; without friction 41.2 / 35.9.  
 (``kernels/step.near_liner``, run at the revisions before and after it): step kernel 50.0 and
 49.7 -> 41.2 and 42.3 ns a ball with lifters, 37.2 and 40.9 -> 29.9 and 30.0 with a plain
 shell; 19.5 without a liner.
+
+The 2D law on two components (``kernels/law.py``, 27c1acf), against the revision before
+(9112936), both at once on the two cores (``--variants study``, pinned with taskset, the cores
+swapped between rounds; three pairs of rounds, 08:16-09:52): pair pass 100.6 -> 96.7,
+87.6 -> 75.0, 97.5 -> 92.7, 87.0 -> 76.5, 88.7 -> 75.9, 87.2 -> 80.3 ns a ball (-4 to -14 %,
+median -9 %); the step kernel unchanged within noise.
 """
 
 from __future__ import annotations
