@@ -123,6 +123,24 @@ def test_playback_follows_wall_time_and_seeks(short_run_file):
         v.stop()
 
 
+def test_paused_timeline_shows_the_frame_the_player_stopped_on(short_run_file):
+    """The timeline follows playback at the readout rate only; the Pause button must set it to the
+    player's frame, or the page shows a stale frame (and a seek to it would not move)."""
+    from warpmill.viewer.live import ViserViewer
+
+    pl = Player(FileSource(short_run_file), loop=False)
+    v = ViserViewer(pl, host="127.0.0.1", port=0).start()
+    try:
+        be = v.backend
+        be.readout_rate = 1e-6  # the timeline no longer follows playback: it stays at frame 0
+        poll(lambda: pl.index() >= 3, timeout=20, what="playback")
+        be._toggle()  # what the page's Pause button calls
+        assert pl.paused and pl.index() >= 3
+        assert be.gui["frame"].value == pl.index()
+    finally:
+        v.stop()
+
+
 # ---------------------------------------------------------------------------- browser
 needs_browser = pytest.mark.skipif(CHROMIUM is None, reason="needs Debian's chromium (.ci/run installs it)")
 
@@ -387,20 +405,29 @@ def test_playback_page_has_a_timeline(browser, short_run_file, served):
     v = ViserViewer(pl, port=0).start()
 
     def seek(page, thumb, key, want, timeout=10.0):
-        """Press ``key`` on the timeline until the player is at frame ``want`` (a press that
-        lands while the page still takes the server's slider updates can be lost)."""
+        """Move the timeline to its start (``key`` "Home") or end ("End") until the player is at
+        frame ``want``: by the key on the focused thumb, and every other try by a click on that
+        end of the slider's track (a press that lands while the page still takes the server's
+        slider updates can be lost)."""
         end = time.monotonic() + timeout
+        tries = 0
         while pl.index() != want:
             if time.monotonic() > end:
                 return False
-            thumb.focus()
-            page.keyboard.press(key)
+            if tries % 2 == 0:
+                thumb.focus()
+                page.keyboard.press(key)
+            else:
+                box = page.locator(".mantine-Slider-root").first.bounding_box()
+                x = box["x"] + 1 if key == "Home" else box["x"] + box["width"] - 1
+                page.mouse.click(x, box["y"] + 0.5 * box["height"])
+            tries += 1
             time.sleep(0.5)
         return True
 
     try:
-        # a fresh page up to three times: about 1 page load in 12 here ignores the keys
-        # (seen only in headless chromium on the 2-core VM; not understood yet)
+        # a fresh page up to three times: a key press can be lost while the page takes the server's
+        # updates
         for attempt in range(3):
             page = open_page(browser, v.url)
             try:
@@ -416,7 +443,8 @@ def test_playback_page_has_a_timeline(browser, short_run_file, served):
             finally:
                 page.close()
         else:
-            raise AssertionError("the timeline did not seek to the start and the end on three page loads")
+            raise AssertionError(f"the timeline did not seek to the start and the end on three page loads "
+                                 f"(player at frame {pl.index()} of {pl.source.n_frames}, paused {pl.paused})")
     finally:
         v.stop()
         served[0].resume()

@@ -198,6 +198,10 @@ class ViserBackend(Backend):
     def _toggle(self):
         paused = self.controls.toggle_pause()
         self.gui["pause"].label = "Resume" if paused else "Pause"
+        if paused and "frame" in self.gui:
+            # the timeline follows playback only at the readout rate: paused, it shows the frame
+            # the player stopped on (else a seek to the stale frame it showed would not move)
+            self.gui["frame"].value = self.stream.index()
 
     def _build_scene(self, info: MillInfo):
         sc = self.server.scene
