@@ -3,8 +3,9 @@
     python benchmarks/compare_sweeps.py docs/results/study/sweep_index.csv \
         docs/results/study/gpu_h200_2026-12-20/sweep_index.csv [--column power_torque_W]
 
-Runs are matched on their grid point (dimension, speed, lifter, ball size, seed), not on the
-sweep's id (which includes the device).  Printed per batch (dimension, ball size): the number
+Runs are matched on their grid point (the index's columns from the grid keys to the seed: for
+the study dimension, speed, lifter, ball size, seed), not on the sweep's id (which includes
+the device).  Printed per batch (dimension, ball size): the number
 of runs, the mean and extreme relative difference of B against A, and the largest difference
 in combined standard errors, z = (B - A) / sqrt(se_A^2 + se_B^2), where se is the run's own
 standard error of its per-revolution means.  Two runs of the same physics on different
@@ -14,17 +15,19 @@ statistically independent runs do: |z| mostly below 2, rarely above 3.
 
 import argparse
 import collections
-import csv
 import math
 import sys
 
-KEY = ("domain.dimension", "mill.speed_percent_critical", "liner.profile", "media.diameter", "seed")
+from warpmill.sweep import read_index
 
 
 def load(path):
-    with open(path) as f:
-        rows = [r for r in csv.DictReader(f) if r.get("status") == "complete"]
-    return {tuple(r[k] for k in KEY): r for r in rows}
+    """{grid point: row} of a sweep index's complete runs; the grid point is the tuple of the
+    columns from the grid keys (after "id", "status") to "seed" (``sweep.write_index``)."""
+    rows = read_index(path)
+    cols = list(rows[0]) if rows else []
+    key = cols[2:cols.index("seed") + 1] if "seed" in cols else []
+    return {tuple(r[k] for k in key): r for r in rows if r.get("status") == "complete"}
 
 
 def compare(a, b, column):
@@ -34,7 +37,8 @@ def compare(a, b, column):
         va, vb = float(a[key][column]), float(b[key][column])
         sa, sb = float(a[key][column + "_stderr"]), float(b[key][column + "_stderr"])
         se = math.hypot(sa, sb)
-        out[(key[0], key[3])].append(((vb - va) / va, (vb - va) / se if se > 0 else float("nan")))
+        batch = (a[key].get("domain.dimension", ""), a[key].get("media.diameter", "nan"))
+        out[batch].append(((vb - va) / va, (vb - va) / se if se > 0 else float("nan")))
     return out
 
 
