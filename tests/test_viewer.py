@@ -124,8 +124,9 @@ def test_playback_follows_wall_time_and_seeks(short_run_file):
 
 
 def test_paused_timeline_shows_the_frame_the_player_stopped_on(short_run_file):
-    """The timeline follows playback at the readout rate only; the Pause button must set it to the
-    player's frame, or the page shows a stale frame (and a seek to it would not move)."""
+    """The timeline follows playback at the readout rate only; where playback stops (the Pause
+    button, the last frame without a loop) it must show the player's frame, or the page shows a
+    stale frame (and a seek to it would not move)."""
     from warpmill.viewer.live import ViserViewer
 
     pl = Player(FileSource(short_run_file), loop=False)
@@ -137,6 +138,10 @@ def test_paused_timeline_shows_the_frame_the_player_stopped_on(short_run_file):
         be._toggle()  # what the page's Pause button calls
         assert pl.paused and pl.index() >= 3
         assert be.gui["frame"].value == pl.index()
+        be._toggle()  # plays on to the end, where playback without a loop stops: the timeline is there too
+        last = pl.source.n_frames - 1
+        poll(lambda: be.gui["frame"].value == last, timeout=30, what="the timeline at the last frame")
+        assert pl.index() == last
     finally:
         v.stop()
 

@@ -295,8 +295,9 @@ class ViserBackend(Backend):
                     for k, v in texts.items():
                         if k in self.readout:
                             self.readout[k].value = v
-                    if "frame" in self.gui and frame.n_frames:
-                        self.gui["frame"].value = frame.index
+                if "frame" in self.gui and frame.n_frames and (texts is not None or frame.index == frame.n_frames - 1):
+                    # at the readout rate, and on the last frame, where playback without a loop stops
+                    self.gui["frame"].value = frame.index
             if now - self._t_plot >= 1.0 / self.plot_rate:
                 self._t_plot = now
                 data = self.stream.power_history()
