@@ -143,15 +143,26 @@ def make_neighbor_kernels(feat: Features):
         list_new: T.NeighborList,
         x_build: wp.array(dtype=vec3),
     ):
-        """O(N^2) list build: the oracle for the hash-grid build."""
+        """The list build that tests every pair of a world, ball i against the balls of its world
+        in index order (balls are stored world by world; a half list's partners j > i only):
+        the oracle for the hash-grid build, and the faster build for small worlds, whose grid
+        costs more to build than all their pairs."""
         i = wp.tid() + offset
         xi = x_in[i]
         ri = model.radius[i]
         w = model.ball_world[i]
         old_count = wp.min(list_old.count[i], list_old.nbr.shape[1])
         count = int(0)
-        for j in range(x_in.shape[0]):
-            if partner(i, j) and model.ball_world[j] == w:
+        start = i + 1
+        if wp.static(not feat.half_list):
+            start = i
+            while start > 0 and model.ball_world[start - 1] == w:
+                start -= 1
+        end = i + 1
+        while end < x_in.shape[0] and model.ball_world[end] == w:
+            end += 1
+        for j in range(start, end):
+            if partner(i, j):
                 shift = float_t(0.0)
                 if wp.static(feat.periodic):
                     period = model.world_length[w]
@@ -192,3 +203,57 @@ def make_list_commit(feat: Features):
                 cur.events[i, k] = built.events[i, k]
 
     return list_max, list_commit
+
+
+@functools.cache
+def make_pair_split():
+    """``pair_split`` (dim 1): after a rebuild of a half list, the pair-sum part of each active
+    ball, the order the pair pass runs them in and where the parts meet, from the new rows'
+    lengths, on the device instead of the host: each world cut where its listed pairs split
+    in two equal shares (part 1 from the first ball whose world's rows before it hold half the
+    world's pairs or more; the world's first ball stays in part 0; a world with no pairs is
+    cut in halves by index), then the active balls part 0 then part 1, each ascending.
+    ``warpmill.state.balanced_parts`` and ``pair_order`` are the host's same rules (the test
+    oracle).  Active balls are whole worlds, stored world by world."""
+
+    @wp.kernel(module="unique")
+    def pair_split(
+        n_active: int,
+        ball_world: wp.array(dtype=wp.int32),
+        counts: wp.array(dtype=wp.int32),
+        parts: wp.array(dtype=wp.int32),
+        order: wp.array(dtype=wp.int32),
+        meet: wp.array(dtype=wp.int32),
+    ):
+        first = int(0)
+        while first < n_active:
+            w = ball_world[first]
+            last = first
+            total = int(0)
+            while last < n_active and ball_world[last] == w:
+                total += counts[last]
+                last += 1
+            before = int(0)
+            for i in range(first, last):
+                p = int(0)
+                if total > 0:
+                    if 2 * before >= total and i > first:
+                        p = 1
+                elif i - first >= (last - first + 1) // 2:
+                    p = 1
+                parts[i] = p
+                before += counts[i]
+            first = last
+        n0 = int(0)
+        for i in range(n_active):
+            if parts[i] == 0:
+                order[n0] = i
+                n0 += 1
+        k = n0
+        for i in range(n_active):
+            if parts[i] != 0:
+                order[k] = i
+                k += 1
+        meet[0] = n0
+
+    return pair_split

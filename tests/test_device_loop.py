@@ -20,7 +20,8 @@ def _oracle_like(sim, b):
 def test_device_loop_equals_looks_every_two_steps(dim, pair_list):
     s = scene(dim, **{"run.events": True})
     a = Simulation(s, threads=1, pair_list=pair_list, device_loop=True)
-    b = Simulation(s, threads=1, pair_list=pair_list, lazy_flags=True, graphs=False, steps_per_launch=1)
+    b = Simulation(s, threads=1, pair_list=pair_list, lazy_flags=True, graphs=False, steps_per_launch=1,
+                   neighbor="grid")  # the loop's build (the host's default for a small mill tests every pair)
     assert a.check_every == 2 and a.trigger < 0.5 * a.model.skin
     _oracle_like(a, b)
     for sim in (a, b):
@@ -49,7 +50,7 @@ def grow_and_retire(device: str, pair_list: str):
     scenes = [scene("2d", **{"run.events": True, "run.seed": k, "mill.speed_percent_critical": 60 + 10 * k,
                              "run.device": device}) for k in range(2)]
     kw = dict(positions=[grid, grid + [0.003, 0.0, 0.0]], threads=1, pair_list=pair_list, nbr_capacity=2,
-              liner_slots=1)
+              liner_slots=1, neighbor="grid")
     a = Simulation(scenes, device_loop=True, **kw)
     b = Simulation(scenes, lazy_flags=True, graphs=False, steps_per_launch=1, **kw)
     assert a.rebuild_in_loop and a.nbr_cap == 2

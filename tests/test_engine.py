@@ -57,6 +57,43 @@ def test_grid_list_equals_brute_force(dim, pair_list):
 
 
 @pytest.mark.parametrize("pair_list", ["half", "full"])
+@pytest.mark.parametrize("dim", ["2d", "slab"])
+def test_grid_list_equals_brute_force_in_a_batch(dim, pair_list):
+    """The build that tests every pair of a world scans only the ball's own world (balls are
+    stored world by world): in a batch of worlds of different sizes it lists what the hash
+    grid lists, and no pair crosses worlds (worlds overlap in space, each at its own place)."""
+    rng = np.random.default_rng(11)
+    sizes = {"2d": (30, 7, 45), "slab": (120, 40, 90)}[dim]
+    xs = [_random_charge(dim, k, rng) for k in sizes]
+    s = scene(dim)
+    a = Simulation([s] * 3, positions=xs, threads=1, neighbor="grid", overlaps="allow", pair_list=pair_list)
+    b = Simulation([s] * 3, positions=xs, threads=1, neighbor="brute", overlaps="allow", pair_list=pair_list)
+    sa, sb = _pair_sets(a), _pair_sets(b)
+    assert sa == sb
+    bw = a.model.ball_world
+    assert all(bw[j] == bw[i] for i, p in enumerate(sa) for j in p)
+    assert all(any(sa[i] for i in np.flatnonzero(bw == k)) for k in range(3))  # every world has pairs
+
+
+def test_list_build_is_chosen_by_its_cost():
+    """"auto" takes the build that tests every pair of a world where that costs less than the
+    hash grid (``BUILD_COST_NS``), on both sides of the threshold, and the grid on a GPU."""
+    from warpmill.model import BUILD_COST_NS, neighbor_build
+
+    c = BUILD_COST_NS
+    # the largest single world whose pairs cost less than the grid: n^2 pair / 2 < fixed + n ball
+    n = int(np.floor((c["grid_ball"] + np.sqrt(c["grid_ball"] ** 2 + 2 * c["pair"] * c["grid_fixed"])) / c["pair"]))
+    assert neighbor_build(np.zeros(n, int), True) == "brute"
+    assert neighbor_build(np.zeros(n + 1, int), True) == "grid"
+    assert neighbor_build(np.zeros(n, int), False) == "grid"
+    many = np.repeat(np.arange(200), n // 4)  # many small worlds: pairs grow with the worlds' size only
+    assert neighbor_build(many, True) == "brute"
+    assert Simulation(scene("2d"), threads=1).neighbor == "brute"  # the default mill: 44 balls
+    with pytest.raises(ValueError, match="neighbor = 'fast'.*'auto', 'grid', 'brute'"):
+        Simulation(scene("2d"), threads=1, neighbor="fast")
+
+
+@pytest.mark.parametrize("pair_list", ["half", "full"])
 @pytest.mark.parametrize("dim", DIMS)
 def test_list_forces_equal_all_pairs_oracle(dim, pair_list):
     rng = np.random.default_rng(5)

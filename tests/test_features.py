@@ -26,13 +26,17 @@ def test_plain_frictionless_drum_builds_and_launches_only_what_it_uses(pair_list
     sim.step(300)
     kernels = sim.kernel_report()["kernels"]
     # a half list's steps (its pair pass, then the step) run several a launch in one kernel on one CPU thread
-    stepping = {"solo_step"} if pair_list == "half" else {"step"}
-    assert set(kernels) == {"grid_points", "hash_grid_build", "build_list_grid"} | stepping
+    # (and a rebuild cuts the half list's pair sums in two parts, ``pair_split``)
+    stepping = {"solo_step", "pair_split"} if pair_list == "half" else {"step"}
+    # the list built by testing every pair (a small mill's default, ``neighbor_build``) or by the hash grid
+    builds = {"build_list_brute"} if sim.neighbor == "brute" else {"grid_points", "hash_grid_build", "build_list_grid"}
+    assert set(kernels) == builds | stepping
     if pair_list == "half":
         assert 300 / sim.steps_per_launch <= kernels["solo_step"]["launches"] < 300 / 2
     else:
         assert kernels["step"]["launches"] == 300
-    assert kernels["build_list_grid"]["launches"] == sim.n_rebuilds
+    for name in builds | ({"pair_split"} if pair_list == "half" else set()):
+        assert kernels[name]["launches"] == sim.n_rebuilds
 
 
 @pytest.mark.parametrize("dim,expect", [

@@ -97,6 +97,51 @@ def test_balanced_parts_cut_each_world_where_its_pairs_halve():
     np.testing.assert_array_equal(balanced_parts(bw, counts, 8)[:4], [0, 0, 0, 1])
 
 
+@pytest.mark.parametrize("n_active", [12, 8, 1])
+def test_pair_split_on_the_device_equals_the_host_rules(n_active):
+    """The parts, the pair pass's order and their meeting point that a rebuild computes on the
+    device (``pair_split``) are those of ``balanced_parts`` and ``pair_order``: worlds with
+    pairs, without, of one ball, and balls past the active ones left as they were."""
+    import warp as wp
+
+    from warpmill.kernels.neighbors import make_pair_split
+
+    rng = np.random.default_rng(n_active)
+    bw = np.array([0, 0, 0, 0, 1, 1, 1, 2, 3, 3, 3, 3], dtype=np.int32)
+    for trial in range(20):
+        counts = rng.integers(0, 6, len(bw)).astype(np.int32)
+        if trial % 3 == 0:
+            counts[4:7] = 0  # world 1 without pairs
+        stale = rng.integers(0, 2, len(bw)).astype(np.int32)
+        parts, order = wp.array(stale, dtype=wp.int32), wp.zeros(n_active, dtype=wp.int32)
+        meet = wp.zeros(1, dtype=wp.int32)
+        wp.launch(make_pair_split(), dim=1, inputs=[n_active, wp.array(bw, dtype=wp.int32),
+                                                    wp.array(counts, dtype=wp.int32), parts, order, meet])
+        want = balanced_parts(bw, counts, n_active)
+        want_order, want_at = pair_order(want, n_active)
+        np.testing.assert_array_equal(parts.numpy()[:n_active], want[:n_active])
+        np.testing.assert_array_equal(parts.numpy()[n_active:], stale[n_active:])
+        np.testing.assert_array_equal(order.numpy(), want_order)
+        assert int(meet.numpy()[0]) == want_at
+
+
+def test_a_rebuild_sets_the_parts_of_its_rows():
+    """After each rebuild the engine's parts, order and meeting point are the host's rules
+    applied to the new rows (a batch of three worlds, one retired)."""
+    sim = Simulation([scene("2d")] * 3, threads=1)
+    for k in range(3):
+        sim.step(400)
+        if k == 1:
+            sim.set_active_worlds(2)
+        sim.build_neighbors()
+        counts = sim.lists[sim.nlist].count.numpy()
+        want = balanced_parts(sim.model.ball_world, counts, sim.n_active)
+        order, at = pair_order(want, sim.n_active)
+        np.testing.assert_array_equal(sim.dmodel.pair_part.numpy()[: sim.n_active], want[: sim.n_active])
+        np.testing.assert_array_equal(sim.pair_order.numpy(), order)
+        assert sim.pair_at == at
+
+
 def test_a_settling_bed_splits_its_pairs_evenly_between_the_parts():
     """In a settling slab (more pairs at the bottom of the bed, where the first balls lie) the
     two parts' listed pairs after a rebuild differ by at most one row's worth, not by the

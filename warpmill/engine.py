@@ -20,7 +20,7 @@ import warp as wp
 from warpmill.kernels.ball_ball import ROW_LANES, make_pair_kernel, make_row_pass
 from warpmill.kernels.features import Features
 from warpmill.kernels.loop import LOOP_CONTROL
-from warpmill.kernels.neighbors import make_neighbor_kernels
+from warpmill.kernels.neighbors import make_neighbor_kernels, make_pair_split
 from warpmill.kernels.step import make_step_kernel
 from warpmill.kernels.two_threads import STEPS_PER_LAUNCH, make_thread_step_kernel
 from warpmill.kernels.types import make_types
@@ -31,7 +31,7 @@ from . import streams
 from .device import init_warp
 from .event_log import EventLog
 from .threads import Split
-from .model import Model, build_model, per_world
+from .model import Model, build_model, neighbor_build, per_world
 from .flags import DRAIN_EVERY, FlagLooks
 from .gpu_defaults import GPU_DEFAULTS, gpu_engine_defaults, gpu_pair_list
 from .launches import Launches
@@ -64,7 +64,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
     explicit ``positions``/``velocities``/``spins``/``diameters`` (for a batch: a list of
     arrays, one per world; velocities and spins also as one array of all balls),
     ``threads`` (CPU: 1 or 2; default from the scene, 0 = auto), ``neighbor``
-    ("grid" = hash grid, "brute" = O(N^2) oracle build), ``nbr_capacity`` (initial
+    ("grid" = hash grid, "brute" = every pair of a world, the oracle build; "auto" = the
+    cheaper for the batch, ``warpmill.model.neighbor_build``), ``nbr_capacity`` (initial
     Verlet-list row capacity; it grows on overflow), ``overlaps`` ("resolve": given
     positions whose balls overlap by more than 1 % of a diameter are pushed apart
     quasi-statically before the run, velocities held at zero so no energy is released;
@@ -120,7 +121,7 @@ class Simulation(ReadOut, FlagLooks, Launches):
         spins=None,
         diameters=None,
         threads: int | None = None,
-        neighbor: str = "grid",
+        neighbor: str = "auto",
         device: str | None = None,
         nbr_capacity: int | None = None,
         overlaps: str = "resolve",
@@ -163,7 +164,12 @@ class Simulation(ReadOut, FlagLooks, Launches):
         self.features: Features = dataclasses.replace(m.features, **off)
         self.float_t = self.features.float_t
         self.vec3 = self.features.vec3
-        self.neighbor = neighbor
+        if neighbor not in ("auto", "grid", "brute"):
+            raise ValueError(f"neighbor = {neighbor!r}: allowed 'auto', 'grid', 'brute'")
+        self.neighbor = (neighbor_build(m.ball_world, self.device.is_cpu and not device_loop) if neighbor == "auto"
+                         else neighbor)
+        """The list build: "grid" (hash grid) or "brute" (every pair of a world; "auto" picks
+        the cheaper, ``warpmill.model.neighbor_build``)."""
         n = m.n_balls
         if threads is None:
             threads = self.scenes[0].run.threads
@@ -227,6 +233,10 @@ class Simulation(ReadOut, FlagLooks, Launches):
         self.sums = st.new_pair_sums(T, v3, n, 2 if self.half_list else self.features.row_lanes, dev)
         """The pair sums of a half list's pair pass or a full list's row pass (PairSums)."""
         self._set_pair_order(n)
+        self.k_pair_split = make_pair_split() if self.half_list else None
+        self._pair_meet = wp.zeros(1, dtype=wp.int32, device=dev)
+        self._pair_meet_np = self._pair_meet.numpy() if dev.is_cpu else None
+        """Where the parts meet after the last rebuild (``_split_pairs``; a view on the CPU)."""
         self.drain_every = DRAIN_EVERY
         self.event_log = EventLog(self)
         self._size_event_buffer()
@@ -281,7 +291,7 @@ class Simulation(ReadOut, FlagLooks, Launches):
         """Steps between flag checks run as one recorded graph (one thread only)."""
         self.device_loop = bool(device_loop)
         """The device repeats pairs of steps until a flag asks the host for work (``kernels/loop.py``)."""
-        self.rebuild_in_loop = self.device_loop and not self.half_list and neighbor == "grid"
+        self.rebuild_in_loop = self.device_loop and not self.half_list and self.neighbor == "grid"
         """The device loop rebuilds the list itself (``Launches._loop_rebuild``); a half list's
         pair order, or the brute-force build, are the host's."""
         self.loop_stops = 0
@@ -388,20 +398,21 @@ class Simulation(ReadOut, FlagLooks, Launches):
             old, new = self.lists[self.nlist], self.lists[1 - self.nlist]
             if self.neighbor == "grid":
                 self._hash_grid(x)
-                self.launch_counts["grid_points"] += 1
-                self.launch_counts["hash_grid_build"] += 1
                 kernel = self.k_build_grid
 
                 def launch(off, cnt, slot):
-                    self.launch_counts["build_list_grid"] += 1
-                    self._grid_rows(x, old, new, off, cnt)
+                    self._grid_rows(x, old, new, off, cnt, slot)
             else:
                 kernel = self.k_build_brute
 
                 def launch(off, cnt, slot):
-                    self.launch_counts["build_list_brute"] += 1
-                    wp.launch(self.k_build_brute, dim=cnt, device=self.device, inputs=[
-                        off, self.dmodel, ft(m.skin), x, old, new, self.walls.x_build])
+                    inputs = [off, self.dmodel, ft(m.skin), x, old, new, self.walls.x_build]
+                    if self.device.is_cpu:
+                        self._recorded("build_list_brute", kernel, inputs,
+                                       ("build_list_brute", id(x), id(old), id(new), slot), off, cnt)
+                    else:
+                        wp.launch(kernel, dim=cnt, device=self.device, inputs=inputs)
+                        self.launch_counts["build_list_brute"] += 1
             self.split.run(launch, kernel)
             streams.quiet(self.device)
             counts = new.count.numpy()
@@ -409,26 +420,56 @@ class Simulation(ReadOut, FlagLooks, Launches):
             if max_count <= self.nbr_cap:
                 self.split.balance()
                 if self.half_list:
-                    self._set_pair_order(self.n_active, counts)
+                    self._split_pairs(new)
                 break
             # overflow: grow both lists (the old keeps its rows), then build again
             self._grow_neighbors(max_count + 4)
         self.nlist = 1 - self.nlist
         self.n_rebuilds += 1
 
-    def _hash_grid(self, x):
-        """The hash grid of positions ``x`` (each world at its offset in the grid's space)."""
-        wp.launch(self.k_grid_points, dim=self.model.n_balls, device=self.device,
-                  inputs=[x, self.dmodel.ball_world, self.world_origin, self.grid_pts])
+    def _hash_grid(self, x, capture: bool = False):
+        """The hash grid of positions ``x`` (each world at its offset in the grid's space).
+        On the CPU, outside the device loop's rebuild (``capture``, which counts its launches
+        itself), the launch is recorded once and replayed: packing a launch's arguments costs
+        more than a small mill's whole rebuild."""
+        inputs = [x, self.dmodel.ball_world, self.world_origin, self.grid_pts]
+        if self.device.is_cpu and not capture:
+            self._recorded("grid_points", self.k_grid_points, inputs, ("grid_points", id(x)), 0, self.model.n_balls)
+        else:
+            wp.launch(self.k_grid_points, dim=self.model.n_balls, device=self.device, inputs=inputs)
+            self.launch_counts["grid_points"] += not capture
         self.grid.build(self.grid_pts, self.grid_cell)
+        self.launch_counts["hash_grid_build"] += not capture
 
-    def _grid_rows(self, x, old, new, off: int, cnt: int):
+    def _grid_rows(self, x, old, new, off: int, cnt: int, slot: int = 0, capture: bool = False):
         """Rows off .. off + cnt - 1 of list ``new`` from the hash grid of ``x``, histories
-        carried from list ``old``, and those balls' build positions."""
+        carried from list ``old``, and those balls' build positions (recorded on the CPU, as
+        ``_hash_grid``; ``slot``: the CPU thread's)."""
         ft = self.float_t
-        wp.launch(self.k_build_grid, dim=cnt, device=self.device, inputs=[
-            self.grid.id, off, self.dmodel, ft(self.r_max), ft(self.model.skin), x, self.grid_pts, old, new,
-            self.walls.x_build])
+        inputs = [self.grid.id, off, self.dmodel, ft(self.r_max), ft(self.model.skin), x, self.grid_pts, old, new,
+                  self.walls.x_build]
+        if self.device.is_cpu and not capture:
+            self._recorded("build_list_grid", self.k_build_grid, inputs, ("build_list_grid", id(x), id(old), id(new),
+                                                                           slot), off, cnt, off_index=1)
+        else:
+            wp.launch(self.k_build_grid, dim=cnt, device=self.device, inputs=inputs)
+            self.launch_counts["build_list_grid"] += not capture
+
+    def _split_pairs(self, lst):
+        """After a rebuild of a half list into ``lst``: each ball's pair-sum part, the pair
+        pass's order and where the parts meet, from the new rows (``kernels/neighbors.py``,
+        ``pair_split``, one recorded launch; ``_set_pair_order`` computes the same on the host
+        from the rows' lengths)."""
+        key = ("pair_split", id(lst), id(self.pair_order), self.n_active)
+        rec = self._launches.get(key)
+        if rec is None:
+            rec = self._launches[key] = wp.launch(self.k_pair_split, dim=1, device=self.device, record_cmd=True,
+                                                  inputs=[self.n_active, self.dmodel.ball_world, lst.count,
+                                                          self.dmodel.pair_part, self.pair_order, self._pair_meet])
+        rec.launch()
+        self.launch_counts["pair_split"] += 1
+        meet = self._pair_meet_np if self._pair_meet_np is not None else self._pair_meet.numpy()
+        self.pair_at = int(meet[0])
 
     def _set_pair_order(self, n_active: int, counts: np.ndarray | None = None):
         """The pair-sum part of each ball, the order the pair pass runs the active balls in (part
@@ -441,12 +482,10 @@ class Simulation(ReadOut, FlagLooks, Launches):
         parts = st.pair_parts(bw) if counts is None else st.balanced_parts(bw, counts, n_active)
         order, at = st.pair_order(parts, n_active)
         if getattr(self, "pair_order", None) is not None and self.pair_order.shape[0] == len(order):
-            if at == self.pair_at and np.array_equal(parts, self._parts_np):
-                return
             self.pair_order.assign(order)
         else:
             self.pair_order = wp.array(order, dtype=wp.int32, device=self.device)
-        self._parts_np, self.pair_at = parts, at
+        self.pair_at = at
         self.dmodel.pair_part.assign(parts)
 
     def _grow_neighbors(self, cap: int):

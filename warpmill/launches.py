@@ -88,16 +88,17 @@ class Launches:
             raise RuntimeError(f"the two CPU threads made {k0} and {k1} steps (asked for {n_steps})")
         return k0
 
-    def _recorded(self, name: str, kernel, inputs, key, off: int, cnt: int):
+    def _recorded(self, name: str, kernel, inputs, key, off: int, cnt: int, off_index: int = 0):
         """A recorded launch of ``kernel`` (recorded once per ``key``, replayed with the step
-        index its State holds: cheap on the CPU)."""
+        index its State holds: cheap on the CPU) over balls ``off`` .. ``off + cnt - 1``
+        (``off``: its argument at ``off_index``)."""
         rec = self._launches.get(key)
         if rec is None:
             cmd = wp.launch(kernel, dim=cnt, device=self.device, record_cmd=True, inputs=inputs)
             rec = self._launches[key] = [cmd, off, cnt]
         elif rec[1:] != [off, cnt]:  # the two threads' split moved
             rec[0].set_dim(cnt)
-            rec[0].set_param_at_index(0, off)
+            rec[0].set_param_at_index(off_index, off)
             rec[1:] = [off, cnt]
         rec[0].launch()
         self.launch_counts[name] += 1
@@ -145,8 +146,8 @@ class Launches:
         dev = self.device
         cur, new = self.lists[self.nlist], self.lists[1 - self.nlist]
         n = self.n_active
-        self._hash_grid(x)
-        self._grid_rows(x, cur, new, 0, n)
+        self._hash_grid(x, capture=True)
+        self._grid_rows(x, cur, new, 0, n, capture=True)
         list_max, list_commit = make_list_commit(self.features)
         wp.launch(list_max, dim=n, device=dev, inputs=[new, self._flags])
         wp.launch(list_commit, dim=n, device=dev, inputs=[new, cur, self._flags])

@@ -121,6 +121,27 @@ NO_SLIDING_MU = 1e30
 """Friction coefficient stored for mu = inf (no sliding): the kernels' Coulomb cap mu F_n
 with a finite number, never reached."""
 
+BUILD_COST_NS = {"grid_fixed": 85_000.0, "grid_ball": 180.0, "pair": 4.0}
+"""What a list build costs on one CPU core [ns] (2-core VM, 2026-12-22, the study's 2d mills
+of 1 and 12 worlds, ``benchmarks/bench_rebuild.py``): the hash grid about 85 us whatever the
+mill (Warp's grid build) plus 180 ns a ball; testing every pair of a world 4 ns a pair.
+``neighbor_build`` picks the cheaper."""
+
+
+def neighbor_build(ball_world: np.ndarray, cpu_host: bool) -> str:
+    """The list build a batch gets by default ("auto"): where the CPU's host rebuilds the list
+    (``cpu_host``), "brute" (every pair of a world tested, ``kernels/neighbors.py``) if its
+    pairs cost less than the hash grid (``BUILD_COST_NS``: small worlds, such as the 2D mills
+    of 30 to 15 mm balls), else "grid".  A GPU, and the device loop (which rebuilds the list
+    itself, with the grid), take the grid."""
+    if not cpu_host or not len(ball_world):
+        return "grid"
+    sizes = np.bincount(np.asarray(ball_world)).astype(np.float64)
+    c = BUILD_COST_NS
+    brute = c["pair"] * 0.5 * float(np.dot(sizes, sizes))
+    return "brute" if brute < c["grid_fixed"] + c["grid_ball"] * len(ball_world) else "grid"
+
+
 MAX_GRID_CELLS = 1 << 22
 """Cap on the hash grid's cells (two int32 per cell: 32 MiB).  Past it the grid wraps:
 worlds share buckets, which costs candidate tests but never correctness (the list
