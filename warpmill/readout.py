@@ -157,8 +157,11 @@ class ReadOut:
                            wp.array(m.inertia, dtype=f64, device=dev), wp.array(bound, dtype=f64, device=dev),
                            wp.array(limit, dtype=f64, device=dev), int(m.features.endwalls)],
                 "out": out, "host": out if dev.is_cpu else wp.zeros(out.shape, dtype=f64, device="cpu", pinned=True)}
-        wp.launch(sm["kernel"], dim=len(sm["worlds"]), device=self.device,
-                  inputs=sm["inputs"] + [self.state, self.acc] + sm["tables"] + [sm["out"]])
+        inputs = sm["inputs"] + [self.state, self.acc] + sm["tables"] + [sm["out"]]
+        if self.device.is_cpu:  # recorded once per State (packing the arguments costs more than the sums)
+            self._recorded("sample_sums", sm["kernel"], inputs, ("sample_sums", id(self.state)), 0, len(sm["worlds"]))
+        else:
+            wp.launch(sm["kernel"], dim=len(sm["worlds"]), device=self.device, inputs=inputs)
         if not self.device.is_cpu:
             wp.copy(sm["host"], sm["out"])
             streams.wait_stream(self.device)  # the one wait of a sample
