@@ -43,6 +43,29 @@ def writer(path, **kw):
     return RunWriter(path, TOML, SCENE, static(), N_WORLDS, series_names=SERIES, **kw)
 
 
+def test_flushes_wait_for_flush_seconds(tmp_path):
+    """With ``flush_seconds`` a flush waits until that long has passed since the last one (a
+    run's file is written about once a second, not every few milliseconds); 0 flushes every
+    ``flush_every`` appends; the rows are all in the file at close either way."""
+    def rows_on_disk(path):
+        with h5py.File(path, "r") as f:
+            return f["series"]["time"].shape[0]
+
+    late, now = tmp_path / "late.h5", tmp_path / "now.h5"
+    with writer(late, flush_every=1, flush_seconds=0.4) as a, writer(now, flush_every=1) as b:
+        for i in range(3):
+            a.append_series(row(i))
+            b.append_series(row(i))
+        assert rows_on_disk(late) == 0 and rows_on_disk(now) == 3
+        time.sleep(0.45)
+        a.append_series(row(3))
+        assert rows_on_disk(late) == 4
+    assert rows_on_disk(late) == rows_on_disk(now) + 1 == 4
+    with pytest.raises(ValueError, match="flush_seconds = -1.*>= 0"):
+        writer(tmp_path / "bad.h5", flush_seconds=-1)
+    assert not (tmp_path / "bad.h5").exists()
+
+
 def test_round_trip(tmp_path):
     path = tmp_path / "run.h5"
     with writer(path, flush_every=3) as w:

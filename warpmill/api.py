@@ -141,10 +141,11 @@ def run(scene, out=None, *, overwrite: bool = False, progress=False):
     writer = None
     if out is not None:
         from .cli import _static_arrays
-        from .io import RunWriter
+        from .io import RUN_FLUSH_SECONDS, RunWriter
 
         writer = RunWriter(out, scenes[0].to_toml(), scenes[0].to_dict(), _static_arrays(sim.model),
-                           sim.model.n_worlds, series_names=SERIES, overwrite=overwrite)
+                           sim.model.n_worlds, series_names=SERIES, overwrite=overwrite,
+                           flush_seconds=RUN_FLUSH_SECONDS)
     bar = None
     if progress is True:
         from .cli_common import ProgressBar

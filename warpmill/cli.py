@@ -139,12 +139,12 @@ def _static_arrays(m) -> dict:
 
 
 def _make_writer(args, scene, sim, series_names):
-    from .io import RunWriter
+    from .io import RUN_FLUSH_SECONDS, RunWriter
 
     m = sim.model
     try:
         return RunWriter(args.out, scene.to_toml(), scene.to_dict(), _static_arrays(m), m.n_worlds,
-                       series_names=series_names, overwrite=args.overwrite)
+                       series_names=series_names, overwrite=args.overwrite, flush_seconds=RUN_FLUSH_SECONDS)
     except FileExistsError:
         raise UserError(f"--out {args.out}: file exists; refusing to overwrite it (add --overwrite to replace it)")
     except OSError as e:

@@ -12,7 +12,8 @@ Layout (all lengths SI, angles in rad, see ``UNITS``)::
     /analysis/<name>  analysis groups (write_group)
 
 Every /series and /frames dataset is created up-front and the file is closed again.
-Appends are buffered; ``flush()`` (every ``flush_every`` appends, and at close) opens the
+Appends are buffered; ``flush()`` (every ``flush_every`` appends once ``flush_seconds`` have
+passed since the last flush, and at close) opens the
 file, writes the buffered rows in blocks and closes it. So between flushes the file on
 disk is a closed, consistent HDF5 file: a reader (``h5py.File(path, "r")``, ParaView, a
 user's script) may open it while the run goes on, and a killed writer leaves a file that
@@ -140,6 +141,11 @@ def _write_array(g: h5py.Group, name: str, value: Any) -> None:
         ds.attrs["units"] = unit
 
 
+RUN_FLUSH_SECONDS = 1.0
+"""Least time between two flushes of a single run's file (``warpmill run``, ``warpmill.api``):
+a reader sees the run at most about a second late, and a killed run loses at most that."""
+
+
 class RunWriter:
     """Writer of one run file; use as a context manager.
 
@@ -149,16 +155,23 @@ class RunWriter:
     static: model arrays for /model; a value may be ``(array, unit)``.
     n_worlds: worlds run side by side; series rows hold one value per world.
     series_names: every /series dataset, created up-front (names must be in UNITS).
-    flush_every: flush after this many appends (series and frames together).
+    flush_every: flush after this many appends (series and frames together) ...
+    flush_seconds: ... once this long has passed since the last flush [s] (0: at once).  A
+        flush costs ~10 ms (open, append, close); a small mill makes 50 samples in a few
+        milliseconds, so a run (``warpmill run``) flushes at most about once a second.
     n_balls: balls in a frame (all worlds); default ``len(static["radii"])``.
     """
 
     def __init__(self, path, scene_toml: str, scene_dict: dict, static: dict[str, Any],
                  n_worlds: int, series_names: Sequence[str] = ("time",), flush_every: int = 50,
-                 *, n_balls: int | None = None, overwrite: bool = False):
+                 *, n_balls: int | None = None, overwrite: bool = False, flush_seconds: float = 0.0):
         self.path = os.fspath(path)
         self.n_worlds = int(n_worlds)
         self.flush_every = max(1, int(flush_every))
+        self.flush_seconds = float(flush_seconds)
+        if not self.flush_seconds >= 0.0:
+            raise ValueError(f"flush_seconds = {flush_seconds!r}: must be >= 0")
+        self._flushed_at = time.monotonic()
         self.series_names = list(dict.fromkeys(series_names))
         for name in self.series_names:
             _unit(name)
@@ -312,7 +325,7 @@ class RunWriter:
 
     def _tick(self):
         self._since_flush += 1
-        if self._since_flush >= self.flush_every:
+        if self._since_flush >= self.flush_every and time.monotonic() - self._flushed_at >= self.flush_seconds:
             self.flush()
 
     def flush(self) -> None:
@@ -324,6 +337,7 @@ class RunWriter:
                 with _open_write(self.path) as f:
                     self._write_buffers(f)
         self._since_flush = 0
+        self._flushed_at = time.monotonic()
 
     # -- post-run content (written at close) -------------------------------------
     def write_summary(self, summary: Mapping[str, Any]) -> None:
