@@ -112,7 +112,11 @@ SKIN_FRACTION = 0.4
 """Verlet skin as a fraction of the smallest ball radius.  The list holds the pairs closer
 than their contact distance plus the skin and is rebuilt once a ball has moved half the
 skin: a larger skin means longer lists (more pairs tested every step), a smaller one more
-frequent rebuilds; 0.4 r_min lets a ball move 0.2 r_min between rebuilds."""
+frequent rebuilds; 0.4 r_min lets a ball move 0.2 r_min between rebuilds.  Measured on the
+headline slab's settled charge (one thread, 2026-12-22, best of 3 x 1 500 steps in one process,
+turning / just stopped): 0.4 r 193 / 148 ns a ball-step with 3.9 listed pairs a ball and a
+rebuild every ~95 steps; 0.25 r 199 / 154 (3.3 pairs); 0.15 r 200 / 166 (2.9 pairs, a rebuild
+every ~35 steps): the shorter rows do not pay for the rebuilds."""
 
 INERTIA_FACTOR = {2: 0.5, 3: 0.4}
 """k of the moment of inertia I = k m r^2 by dimension: a disc (2D) 1/2, a sphere 2/5."""
