@@ -205,22 +205,55 @@ def make_list_commit(feat: Features):
     return list_max, list_commit
 
 
+
+TOUCH_WEIGHT = 4
+"""What a touching pair costs the pair pass against a listed pair apart (the law and its
+writes against a distance test).  The headline slab's settled, turning charge (2026-12-22, one
+thread, the pair pass over ten ranges of balls timed alone, 57-947 us): a least-squares fit
+gives 16 ns a listed pair and 55 ns more a touching one (3.4x).  Cut by listed pairs alone,
+the two parts took 487 and 373 us; weighing a touching pair 6 times, 401 and 446 us: 4 is
+where the two meet."""
+
+
 @functools.cache
-def make_pair_split():
+def make_pair_split(float_t):
     """``pair_split`` (dim 1): after a rebuild of a half list, the pair-sum part of each active
-    ball, the order the pair pass runs them in and where the parts meet, from the new rows'
-    lengths, on the device instead of the host: each world cut where its listed pairs split
-    in two equal shares (part 1 from the first ball whose world's rows before it hold half the
-    world's pairs or more; the world's first ball stays in part 0; a world with no pairs is
-    cut in halves by index), then the active balls part 0 then part 1, each ascending.
-    ``warpmill.state.balanced_parts`` and ``pair_order`` are the host's same rules (the test
-    oracle).  Active balls are whole worlds, stored world by world."""
+    ball, the order the pair pass runs them in and where the parts meet, from the new rows, on
+    the device instead of the host.  A row weighs its listed pairs plus ``TOUCH_WEIGHT`` times
+    those touching now; each world is cut where its rows' weight splits in two equal shares
+    (part 1 from the first ball whose world's rows before it weigh half the world's or more;
+    the world's first ball stays in part 0; a world with no pairs is cut in halves by index),
+    so the two CPU threads' pair passes take as long (a settled bed touches more at the
+    bottom, where the first balls lie); then the active balls part 0 then part 1, each
+    ascending.  ``warpmill.state.balanced_parts`` and ``pair_order`` are the host's same rules
+    (the test oracle).  Active balls are whole worlds, stored world by world."""
+    vec3 = wp.types.vector(3, dtype=float_t)
+
+    @wp.func
+    def row_weight(i: int, x: wp.array(dtype=vec3), radius: wp.array(dtype=float_t),
+                   nbr: wp.array2d(dtype=wp.int32), count: int, period: float_t, periodic: int) -> int:
+        touching = int(0)
+        for k in range(wp.min(count, nbr.shape[1])):
+            j = nbr[i, k]
+            d = x[i] - x[j]
+            if periodic != 0:
+                d = vec3(d[0], d[1], d[2] - period * wp.floor(d[2] / period + float_t(0.5)))
+            rsum = radius[i] + radius[j]
+            if wp.dot(d, d) < rsum * rsum:
+                touching += 1
+        return count + TOUCH_WEIGHT * touching
 
     @wp.kernel(module="unique")
     def pair_split(
         n_active: int,
         ball_world: wp.array(dtype=wp.int32),
         counts: wp.array(dtype=wp.int32),
+        nbr: wp.array2d(dtype=wp.int32),
+        x: wp.array(dtype=vec3),
+        radius: wp.array(dtype=float_t),
+        world_length: wp.array(dtype=float_t),
+        periodic: int,
+        weight: wp.array(dtype=wp.int32),
         parts: wp.array(dtype=wp.int32),
         order: wp.array(dtype=wp.int32),
         meet: wp.array(dtype=wp.int32),
@@ -231,7 +264,8 @@ def make_pair_split():
             last = first
             total = int(0)
             while last < n_active and ball_world[last] == w:
-                total += counts[last]
+                weight[last] = row_weight(last, x, radius, nbr, counts[last], world_length[w], periodic)
+                total += weight[last]
                 last += 1
             before = int(0)
             for i in range(first, last):
@@ -242,7 +276,7 @@ def make_pair_split():
                 elif i - first >= (last - first + 1) // 2:
                     p = 1
                 parts[i] = p
-                before += counts[i]
+                before += weight[i]
             first = last
         n0 = int(0)
         for i in range(n_active):

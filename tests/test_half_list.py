@@ -97,45 +97,86 @@ def test_balanced_parts_cut_each_world_where_its_pairs_halve():
     np.testing.assert_array_equal(balanced_parts(bw, counts, 8)[:4], [0, 0, 0, 1])
 
 
+def _row_weights(x, radius, nbr, counts, period=None):
+    """The oracle of a row's weight: its listed pairs, plus TOUCH_WEIGHT for each touching now
+    (numpy, float64; ``period``: the periodic length along z of each ball's world, or None)."""
+    from warpmill.kernels.neighbors import TOUCH_WEIGHT
+
+    x = np.asarray(x, dtype=np.float64)
+    out = np.array(counts, dtype=np.int64)
+    for i in range(len(counts)):
+        j = np.asarray(nbr[i, : counts[i]])
+        d = x[i] - x[j]
+        if period is not None:
+            d[:, 2] -= period[i] * np.floor(d[:, 2] / period[i] + 0.5)
+        out[i] += TOUCH_WEIGHT * int(np.sum((d * d).sum(1) < (radius[i] + radius[j]) ** 2))
+    return out
+
+
 @pytest.mark.parametrize("n_active", [12, 8, 1])
 def test_pair_split_on_the_device_equals_the_host_rules(n_active):
     """The parts, the pair pass's order and their meeting point that a rebuild computes on the
-    device (``pair_split``) are those of ``balanced_parts`` and ``pair_order``: worlds with
-    pairs, without, of one ball, and balls past the active ones left as they were."""
+    device (``pair_split``) are those of ``balanced_parts`` and ``pair_order`` with the rows
+    weighed by the oracle (listed pairs, touching ones TOUCH_WEIGHT times): worlds with pairs,
+    without, of one ball, periodic or not, and balls past the active ones left as they were."""
     import warp as wp
 
     from warpmill.kernels.neighbors import make_pair_split
 
     rng = np.random.default_rng(n_active)
     bw = np.array([0, 0, 0, 0, 1, 1, 1, 2, 3, 3, 3, 3], dtype=np.int32)
+    n, cap = len(bw), 4
+    period = np.full(n, 0.05)
+    touched = 0
     for trial in range(20):
-        counts = rng.integers(0, 6, len(bw)).astype(np.int32)
+        periodic = trial % 2
+        x = rng.uniform(0.0, 0.05, (n, 3))
+        radius = rng.uniform(0.006, 0.016, n)
+        nbr = np.zeros((n, cap), dtype=np.int32)
+        counts = np.zeros(n, dtype=np.int32)
+        for i in range(n):  # a half list's rows: partners j > i of the same world
+            later = np.flatnonzero((bw == bw[i]) & (np.arange(n) > i))
+            pick = rng.permutation(later)[: rng.integers(0, min(cap, len(later)) + 1)]
+            counts[i] = len(pick)
+            nbr[i, : len(pick)] = pick
         if trial % 3 == 0:
             counts[4:7] = 0  # world 1 without pairs
-        stale = rng.integers(0, 2, len(bw)).astype(np.int32)
+        stale = rng.integers(0, 2, n).astype(np.int32)
         parts, order = wp.array(stale, dtype=wp.int32), wp.zeros(n_active, dtype=wp.int32)
-        meet = wp.zeros(1, dtype=wp.int32)
-        wp.launch(make_pair_split(), dim=1, inputs=[n_active, wp.array(bw, dtype=wp.int32),
-                                                    wp.array(counts, dtype=wp.int32), parts, order, meet])
-        want = balanced_parts(bw, counts, n_active)
+        meet, weight = wp.zeros(1, dtype=wp.int32), wp.zeros(n, dtype=wp.int32)
+        wp.launch(make_pair_split(wp.float64), dim=1, inputs=[
+            n_active, wp.array(bw, dtype=wp.int32), wp.array(counts, dtype=wp.int32), wp.array(nbr, dtype=wp.int32),
+            wp.array(x, dtype=wp.vec3d), wp.array(radius, dtype=wp.float64), wp.array(period, dtype=wp.float64),
+            periodic, weight, parts, order, meet])
+        weights = _row_weights(x, radius, nbr, counts, period if periodic else None)
+        touched += int(weights.sum() > counts.sum())
+        want = balanced_parts(bw, weights, n_active)
         want_order, want_at = pair_order(want, n_active)
         np.testing.assert_array_equal(parts.numpy()[:n_active], want[:n_active])
         np.testing.assert_array_equal(parts.numpy()[n_active:], stale[n_active:])
         np.testing.assert_array_equal(order.numpy(), want_order)
         assert int(meet.numpy()[0]) == want_at
+    assert touched >= 15  # most trials hold touching pairs, which weigh more
+
+
+def _engine_weights(sim):
+    """The oracle's weights of a simulation's current rows and positions."""
+    lst = sim.lists[sim.nlist]
+    period = sim.model.world_length[sim.model.ball_world] if sim.features.periodic else None
+    return _row_weights(sim.state_numpy()[0], sim.model.radius, lst.nbr.numpy(), lst.count.numpy(), period)
 
 
 def test_a_rebuild_sets_the_parts_of_its_rows():
-    """After each rebuild the engine's parts, order and meeting point are the host's rules
-    applied to the new rows (a batch of three worlds, one retired)."""
+    """After each rebuild, and when a world retires, the engine's parts, order and meeting
+    point are the host's rules applied to the rows and positions (a batch of three worlds)."""
     sim = Simulation([scene("2d")] * 3, threads=1)
-    for k in range(3):
+    for k in range(4):
         sim.step(400)
-        if k == 1:
+        if k == 2:
             sim.set_active_worlds(2)
-        sim.build_neighbors()
-        counts = sim.lists[sim.nlist].count.numpy()
-        want = balanced_parts(sim.model.ball_world, counts, sim.n_active)
+        else:
+            sim.build_neighbors()
+        want = balanced_parts(sim.model.ball_world, _engine_weights(sim), sim.n_active)
         order, at = pair_order(want, sim.n_active)
         np.testing.assert_array_equal(sim.dmodel.pair_part.numpy()[: sim.n_active], want[: sim.n_active])
         np.testing.assert_array_equal(sim.pair_order.numpy(), order)
@@ -150,13 +191,13 @@ def test_a_settling_bed_splits_its_pairs_evenly_between_the_parts():
     sim = Simulation(s, threads=1)
     sim.step(4000)
     sim.build_neighbors()
-    counts = sim.lists[sim.nlist].count.numpy()[: sim.n_active].astype(int)
+    weights = _engine_weights(sim)[: sim.n_active]
     parts = sim.dmodel.pair_part.numpy()[: sim.n_active]
-    p0, p1 = counts[parts == 0].sum(), counts[parts == 1].sum()
-    assert abs(p0 - p1) <= counts.max()
+    p0, p1 = weights[parts == 0].sum(), weights[parts == 1].sum()
+    assert abs(p0 - p1) <= weights.max()
     halves = pair_parts(sim.model.ball_world)[: sim.n_active]
-    h0, h1 = counts[halves == 0].sum(), counts[halves == 1].sum()
-    assert abs(h0 - h1) > counts.max()  # the halves by index were skewed (what the cut mends)
+    h0, h1 = weights[halves == 0].sum(), weights[halves == 1].sum()
+    assert abs(h0 - h1) > weights.max()  # the halves by index were skewed (what the cut mends)
 
 
 def test_batch_of_one_ball_worlds_on_two_threads():

@@ -233,7 +233,8 @@ class Simulation(ReadOut, FlagLooks, Launches):
         self.sums = st.new_pair_sums(T, v3, n, 2 if self.half_list else self.features.row_lanes, dev)
         """The pair sums of a half list's pair pass or a full list's row pass (PairSums)."""
         self._set_pair_order(n)
-        self.k_pair_split = make_pair_split() if self.half_list else None
+        self.k_pair_split = make_pair_split(self.float_t) if self.half_list else None
+        self._pair_weight = wp.zeros(n, dtype=wp.int32, device=dev)
         self._pair_meet = wp.zeros(1, dtype=wp.int32, device=dev)
         self._pair_meet_np = self._pair_meet.numpy() if dev.is_cpu else None
         """Where the parts meet after the last rebuild (``_split_pairs``; a view on the CPU)."""
@@ -456,36 +457,34 @@ class Simulation(ReadOut, FlagLooks, Launches):
             self.launch_counts["build_list_grid"] += not capture
 
     def _split_pairs(self, lst):
-        """After a rebuild of a half list into ``lst``: each ball's pair-sum part, the pair
-        pass's order and where the parts meet, from the new rows (``kernels/neighbors.py``,
-        ``pair_split``, one recorded launch; ``_set_pair_order`` computes the same on the host
-        from the rows' lengths)."""
-        key = ("pair_split", id(lst), id(self.pair_order), self.n_active)
+        """Each ball's pair-sum part, the pair pass's order and where the parts meet (one CPU
+        thread each), from the half list's rows in ``lst`` and the current positions: each world
+        cut where its rows' weight (listed pairs, touching ones counted ``TOUCH_WEIGHT`` times)
+        splits in two (``kernels/neighbors.py`` ``pair_split``, one recorded launch; the host's
+        ``st.balanced_parts`` is its oracle).  Called after each rebuild and when worlds retire,
+        while the sums are all zero (between steps); the order array is rewritten in place, so
+        recorded launches keep it, and the threads' launches see the new meeting point
+        (``_thread_launch``)."""
+        x = self.state.x
+        key = ("pair_split", id(lst), id(x), id(self.pair_order), self.n_active)
         rec = self._launches.get(key)
         if rec is None:
-            rec = self._launches[key] = wp.launch(self.k_pair_split, dim=1, device=self.device, record_cmd=True,
-                                                  inputs=[self.n_active, self.dmodel.ball_world, lst.count,
-                                                          self.dmodel.pair_part, self.pair_order, self._pair_meet])
+            m = self.dmodel
+            rec = self._launches[key] = wp.launch(
+                self.k_pair_split, dim=1, device=self.device, record_cmd=True,
+                inputs=[self.n_active, m.ball_world, lst.count, lst.nbr, x, m.radius, m.world_length,
+                        int(self.features.periodic), self._pair_weight, m.pair_part, self.pair_order, self._pair_meet])
         rec.launch()
         self.launch_counts["pair_split"] += 1
         meet = self._pair_meet_np if self._pair_meet_np is not None else self._pair_meet.numpy()
         self.pair_at = int(meet[0])
 
-    def _set_pair_order(self, n_active: int, counts: np.ndarray | None = None):
-        """The pair-sum part of each ball, the order the pair pass runs the active balls in (part
-        0, then part 1) and where the parts meet (one CPU thread each): each world's halves by
-        index, or with ``counts`` (the half list's row lengths, after a rebuild: the sums are all
-        zero between steps) cut where its listed pairs split in two (``st.balanced_parts``).  The
-        order array is rewritten in place while its length holds, so recorded launches and graphs
-        keep it; the threads' launches see the new meeting point of the parts (``_thread_launch``)."""
-        bw = self.model.ball_world
-        parts = st.pair_parts(bw) if counts is None else st.balanced_parts(bw, counts, n_active)
-        order, at = st.pair_order(parts, n_active)
-        if getattr(self, "pair_order", None) is not None and self.pair_order.shape[0] == len(order):
-            self.pair_order.assign(order)
-        else:
-            self.pair_order = wp.array(order, dtype=wp.int32, device=self.device)
-        self.pair_at = at
+    def _set_pair_order(self, n_active: int):
+        """Before the first list: each world's halves by index as the pair-sum parts
+        (``st.pair_parts``), the pair pass's order (part 0, then part 1) and where they meet."""
+        parts = st.pair_parts(self.model.ball_world)
+        order, self.pair_at = st.pair_order(parts, n_active)
+        self.pair_order = wp.array(order, dtype=wp.int32, device=self.device)
         self.dmodel.pair_part.assign(parts)
 
     def _grow_neighbors(self, cap: int):
@@ -587,8 +586,10 @@ class Simulation(ReadOut, FlagLooks, Launches):
             self.event_log.retire(n_active)
         self.n_active = n_active
         self.split.reset(n_active)
-        self._set_pair_order(n_active, self.lists[self.nlist].count.numpy() if self.half_list else None)
         self._forget_launches()
+        if self.half_list:
+            self.pair_order = wp.zeros(n_active, dtype=wp.int32, device=self.device)
+            self._split_pairs(self.lists[self.nlist])
 
     def set_omega(self, omega: np.ndarray | float):
         """Set the liner's angular velocity about +z [rad/s] per world, keeping the

@@ -156,18 +156,21 @@ def pair_parts(ball_world: np.ndarray) -> np.ndarray:
     return ((np.arange(len(bw)) - first) >= (last - first + 1) // 2).astype(np.int32)
 
 
-def balanced_parts(ball_world: np.ndarray, counts: np.ndarray, n_active: int) -> np.ndarray:
-    """The pair-sum parts with each world cut where its listed pairs (``counts``: the half
-    list's row lengths) split in two equal shares: part 1 from the first ball whose world's rows
-    before it hold half the world's pairs or more.  Worlds with no pairs keep the halves by
-    index (``pair_parts``); balls past ``n_active`` keep those too.  The cut depends on the list
-    only, so one and two threads cut alike (and sum alike); the pair pass, one part a thread,
-    then costs the two threads the same (a settling bed holds more pairs at the bottom)."""
+def balanced_parts(ball_world: np.ndarray, weights: np.ndarray, n_active: int) -> np.ndarray:
+    """The pair-sum parts with each world cut where its rows' ``weights`` split in two equal
+    shares: part 1 from the first ball whose world's rows before it weigh half the world's or
+    more.  Worlds that weigh nothing keep the halves by index (``pair_parts``); balls past
+    ``n_active`` keep those too.  The host's rules of the device's cut after a rebuild
+    (``kernels/neighbors.py`` ``pair_split``, whose rows weigh their listed pairs plus
+    ``TOUCH_WEIGHT`` times the touching ones), and its test oracle.  The cut depends on the
+    list and the positions only, so one and two threads cut alike (and sum alike); the pair
+    pass, one part a thread, then costs the two threads the same (a settling bed holds more
+    pairs, and more touching ones, at the bottom)."""
     parts = pair_parts(ball_world)
     bw = np.asarray(ball_world)[:n_active]
     if not n_active:
         return parts
-    c = np.asarray(counts[:n_active], dtype=np.int64)
+    c = np.asarray(weights[:n_active], dtype=np.int64)
     first = np.searchsorted(bw, bw, side="left")
     last = np.searchsorted(bw, bw, side="right")
     before = np.cumsum(c) - c  # pairs in the rows before each ball, over the whole batch
