@@ -27,7 +27,6 @@ from warpmill.kernels.types import make_types
 from warpmill.kernels.walls import make_liner_rotation
 
 from . import state as st
-from . import streams
 from .device import init_warp
 from .event_log import EventLog
 from .threads import Split
@@ -35,6 +34,7 @@ from .model import Model, build_model, neighbor_build, per_world
 from .flags import DRAIN_EVERY, FlagLooks
 from .gpu_defaults import GPU_DEFAULTS, gpu_engine_defaults, gpu_pair_list
 from .launches import Launches
+from .rebuild import Rebuilds
 from .readout import ReadOut
 from .scene import Scene
 
@@ -57,7 +57,7 @@ TWO_THREAD_MIN_BALLS = 6000
 between threads costs ~100-150 us per step on the 2-core machine (benchmarks/bench_engine.py)."""
 
 
-class Simulation(ReadOut, FlagLooks, Launches):
+class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
     """A batch of mills on one device.
 
     Parameters: ``scenes`` (one Scene or a list: one world each), optional
@@ -388,117 +388,6 @@ class Simulation(ReadOut, FlagLooks, Launches):
         then cleared.  ``close_open`` also returns the events still open now, with t1 = now and
         the dissipation so far (so totals balance)."""
         return self.event_log.take(close_open and self.features.events)
-
-    # ------------------------------------------------------------------ launches
-    def build_neighbors(self):
-        """Rebuild the Verlet list from the current positions, carrying histories."""
-        m = self.model
-        ft = self.float_t
-        x = self.state.x
-        while True:
-            old, new = self.lists[self.nlist], self.lists[1 - self.nlist]
-            if self.neighbor == "grid":
-                self._hash_grid(x)
-                kernel = self.k_build_grid
-
-                def launch(off, cnt, slot):
-                    self._grid_rows(x, old, new, off, cnt, slot)
-            else:
-                kernel = self.k_build_brute
-
-                def launch(off, cnt, slot):
-                    inputs = [off, self.dmodel, ft(m.skin), x, old, new, self.walls.x_build]
-                    if self.device.is_cpu:
-                        self._recorded("build_list_brute", kernel, inputs,
-                                       ("build_list_brute", id(x), id(old), id(new), slot), off, cnt)
-                    else:
-                        wp.launch(kernel, dim=cnt, device=self.device, inputs=inputs)
-                        self.launch_counts["build_list_brute"] += 1
-            self.split.run(launch, kernel)
-            streams.quiet(self.device)
-            counts = new.count.numpy()
-            max_count = int(counts[: self.n_active].max()) if self.n_active else 0
-            if max_count <= self.nbr_cap:
-                self.split.balance()
-                if self.half_list:
-                    self._split_pairs(new)
-                break
-            # overflow: grow both lists (the old keeps its rows), then build again
-            self._grow_neighbors(max_count + 4)
-        self.nlist = 1 - self.nlist
-        self.n_rebuilds += 1
-
-    def _hash_grid(self, x, capture: bool = False):
-        """The hash grid of positions ``x`` (each world at its offset in the grid's space).
-        On the CPU, outside the device loop's rebuild (``capture``, which counts its launches
-        itself), the launch is recorded once and replayed: packing a launch's arguments costs
-        more than a small mill's whole rebuild."""
-        inputs = [x, self.dmodel.ball_world, self.world_origin, self.grid_pts]
-        if self.device.is_cpu and not capture:
-            self._recorded("grid_points", self.k_grid_points, inputs, ("grid_points", id(x)), 0, self.model.n_balls)
-        else:
-            wp.launch(self.k_grid_points, dim=self.model.n_balls, device=self.device, inputs=inputs)
-            self.launch_counts["grid_points"] += not capture
-        self.grid.build(self.grid_pts, self.grid_cell)
-        self.launch_counts["hash_grid_build"] += not capture
-
-    def _grid_rows(self, x, old, new, off: int, cnt: int, slot: int = 0, capture: bool = False):
-        """Rows off .. off + cnt - 1 of list ``new`` from the hash grid of ``x``, histories
-        carried from list ``old``, and those balls' build positions (recorded on the CPU, as
-        ``_hash_grid``; ``slot``: the CPU thread's)."""
-        ft = self.float_t
-        inputs = [self.grid.id, off, self.dmodel, ft(self.r_max), ft(self.model.skin), x, self.grid_pts, old, new,
-                  self.walls.x_build]
-        if self.device.is_cpu and not capture:
-            self._recorded("build_list_grid", self.k_build_grid, inputs, ("build_list_grid", id(x), id(old), id(new),
-                                                                           slot), off, cnt, off_index=1)
-        else:
-            wp.launch(self.k_build_grid, dim=cnt, device=self.device, inputs=inputs)
-            self.launch_counts["build_list_grid"] += not capture
-
-    def _split_pairs(self, lst):
-        """Each ball's pair-sum part, the pair pass's order and where the parts meet (one CPU
-        thread each), from the half list's rows in ``lst`` and the current positions: each world
-        cut where its rows' weight (listed pairs, touching ones counted ``TOUCH_WEIGHT`` times)
-        splits in two (``kernels/neighbors.py`` ``pair_split``, one recorded launch; the host's
-        ``st.balanced_parts`` is its oracle).  Called after each rebuild and when worlds retire,
-        while the sums are all zero (between steps); the order array is rewritten in place, so
-        recorded launches keep it, and the threads' launches see the new meeting point
-        (``_thread_launch``)."""
-        x = self.state.x
-        key = ("pair_split", id(lst), id(x), id(self.pair_order), self.n_active)
-        rec = self._launches.get(key)
-        if rec is None:
-            m = self.dmodel
-            rec = self._launches[key] = wp.launch(
-                self.k_pair_split, dim=1, device=self.device, record_cmd=True,
-                inputs=[self.n_active, m.ball_world, lst.count, lst.nbr, x, m.radius, m.world_length,
-                        int(self.features.periodic), self._pair_weight, m.pair_part, self.pair_order, self._pair_meet])
-        rec.launch()
-        self.launch_counts["pair_split"] += 1
-        meet = self._pair_meet_np if self._pair_meet_np is not None else self._pair_meet.numpy()
-        self.pair_at = int(meet[0])
-
-    def _set_pair_order(self, n_active: int):
-        """Before the first list: each world's halves by index as the pair-sum parts
-        (``st.pair_parts``), the pair pass's order (part 0, then part 1) and where they meet."""
-        parts = st.pair_parts(self.model.ball_world)
-        order, self.pair_at = st.pair_order(parts, n_active)
-        self.pair_order = wp.array(order, dtype=wp.int32, device=self.device)
-        self.dmodel.pair_part.assign(parts)
-
-    def _grow_neighbors(self, cap: int):
-        for lst in self.lists:
-            st.grow_neighbor_list(lst, cap, self.vec3, self.features.events)
-        self.nbr_cap = cap
-        self._size_event_buffer()
-        self._forget_launches()
-
-    def _grow_slots(self):
-        self.n_slots *= 2
-        st.grow_wall_contacts(self.walls, self.n_slots, self.vec3, self.features.events)
-        self._size_event_buffer()
-        self._forget_launches()
 
     def step(self, n_steps: int = 1, overlap=None):
         """Advance n_steps time steps.  ``overlap``: a callable of host work to do while the
