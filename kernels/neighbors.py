@@ -223,8 +223,8 @@ def make_pair_split(float_t):
     those touching now; each world is cut where its rows' weight splits in two equal shares
     (part 1 from the first ball whose world's rows before it weigh half the world's or more;
     the world's first ball stays in part 0; a world with no pairs is cut in halves by index),
-    so the two CPU threads' pair passes take as long (a settled bed touches more at the
-    bottom, where the first balls lie); then the active balls part 0 then part 1, each
+    so the two CPU threads' pair passes take as long (a turning charge touches more in its
+    bed than in its cascade); then the active balls part 0 then part 1, each
     ascending.  ``warpmill.state.balanced_parts`` and ``pair_order`` are the host's same rules
     (the test oracle).  Active balls are whole worlds, stored world by world."""
     vec3 = wp.types.vector(3, dtype=float_t)
