@@ -51,6 +51,23 @@ class Common(NamedTuple):
 
 
 @functools.cache
+def make_min_image(float_t, periodic: bool):
+    """``min_image(d, period)``: the shortest periodic image of a separation along z (a slab's
+    axis; ``periodic`` False: ``d`` as it is)."""
+    vec3 = wp.types.vector(3, dtype=float_t)
+
+    @wp.func
+    def min_image(d: vec3, period: float_t) -> vec3:
+        """Shortest periodic image of a separation along z."""
+        if wp.static(periodic):
+            dz = d[2] - period * wp.floor(d[2] / period + float_t(0.5))
+            return vec3(d[0], d[1], dz)
+        return d
+
+    return min_image
+
+
+@functools.cache
 def make_common(feat: Features) -> Common:
     """The ``Common`` functions for the scene's features."""
     float_t = feat.float_t
@@ -114,13 +131,7 @@ def make_common(feat: Features) -> Common:
         acc.energy = acc.energy + share * out.energy
         return acc
 
-    @wp.func
-    def min_image(d: vec3, period: float_t) -> vec3:
-        """Shortest periodic image of a separation along z."""
-        if wp.static(feat.periodic):
-            dz = d[2] - period * wp.floor(d[2] / period + float_t(0.5))
-            return vec3(d[0], d[1], dz)
-        return d
+    min_image = make_min_image(float_t, feat.periodic)
 
     return Common(Accum, new_accum, add, min_image, contact_law, spin_cross, moment)
 

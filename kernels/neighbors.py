@@ -24,6 +24,7 @@ import functools
 
 import warp as wp
 
+from .contacts import make_min_image
 from .events import make_event_funcs
 from .features import Features
 from .types import make_types
@@ -216,7 +217,7 @@ where the two meet."""
 
 
 @functools.cache
-def make_pair_split(float_t):
+def make_pair_split(float_t, periodic: bool):
     """``pair_split`` (dim 1): after a rebuild of a half list, the pair-sum part of each active
     ball, the order the pair pass runs them in and where the parts meet, from the new rows, on
     the device instead of the host.  A row weighs its listed pairs plus ``TOUCH_WEIGHT`` times
@@ -228,16 +229,15 @@ def make_pair_split(float_t):
     ascending.  ``warpmill.state.balanced_parts`` and ``pair_order`` are the host's same rules
     (the test oracle).  Active balls are whole worlds, stored world by world."""
     vec3 = wp.types.vector(3, dtype=float_t)
+    min_image = make_min_image(float_t, periodic)
 
     @wp.func
     def row_weight(i: int, x: wp.array(dtype=vec3), radius: wp.array(dtype=float_t),
-                   nbr: wp.array2d(dtype=wp.int32), count: int, period: float_t, periodic: int) -> int:
+                   nbr: wp.array2d(dtype=wp.int32), count: int, period: float_t) -> int:
         touching = int(0)
         for k in range(wp.min(count, nbr.shape[1])):
             j = nbr[i, k]
-            d = x[i] - x[j]
-            if periodic != 0:
-                d = vec3(d[0], d[1], d[2] - period * wp.floor(d[2] / period + float_t(0.5)))
+            d = min_image(x[i] - x[j], period)
             rsum = radius[i] + radius[j]
             if wp.dot(d, d) < rsum * rsum:
                 touching += 1
@@ -252,7 +252,6 @@ def make_pair_split(float_t):
         x: wp.array(dtype=vec3),
         radius: wp.array(dtype=float_t),
         world_length: wp.array(dtype=float_t),
-        periodic: int,
         weight: wp.array(dtype=wp.int32),
         parts: wp.array(dtype=wp.int32),
         order: wp.array(dtype=wp.int32),
@@ -264,7 +263,7 @@ def make_pair_split(float_t):
             last = first
             total = int(0)
             while last < n_active and ball_world[last] == w:
-                weight[last] = row_weight(last, x, radius, nbr, counts[last], world_length[w], periodic)
+                weight[last] = row_weight(last, x, radius, nbr, counts[last], world_length[w])
                 total += weight[last]
                 last += 1
             before = int(0)

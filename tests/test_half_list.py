@@ -144,10 +144,10 @@ def test_pair_split_on_the_device_equals_the_host_rules(n_active):
         stale = rng.integers(0, 2, n).astype(np.int32)
         parts, order = wp.array(stale, dtype=wp.int32), wp.zeros(n_active, dtype=wp.int32)
         meet, weight = wp.zeros(1, dtype=wp.int32), wp.zeros(n, dtype=wp.int32)
-        wp.launch(make_pair_split(wp.float64), dim=1, inputs=[
+        wp.launch(make_pair_split(wp.float64, bool(periodic)), dim=1, inputs=[
             n_active, wp.array(bw, dtype=wp.int32), wp.array(counts, dtype=wp.int32), wp.array(nbr, dtype=wp.int32),
             wp.array(x, dtype=wp.vec3d), wp.array(radius, dtype=wp.float64), wp.array(period, dtype=wp.float64),
-            periodic, weight, parts, order, meet])
+            weight, parts, order, meet])
         weights = _row_weights(x, radius, nbr, counts, period if periodic else None)
         touched += int(weights.sum() > counts.sum())
         want = balanced_parts(bw, weights, n_active)

@@ -233,8 +233,9 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         self.sums = st.new_pair_sums(T, v3, n, 2 if self.half_list else self.features.row_lanes, dev)
         """The pair sums of a half list's pair pass or a full list's row pass (PairSums)."""
         self._set_pair_order(n)
-        self.k_pair_split = make_pair_split(self.float_t) if self.half_list else None
-        self._pair_weight = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.k_pair_split = make_pair_split(self.float_t, self.features.periodic) if self.half_list else None
+        self._pair_weight = wp.zeros(n if self.half_list else 0, dtype=wp.int32, device=dev)
+        """Each row's weight at the last cut (``pair_split``'s scratch)."""
         self._pair_meet = wp.zeros(1, dtype=wp.int32, device=dev)
         self._pair_meet_np = self._pair_meet.numpy() if dev.is_cpu else None
         """Where the parts meet after the last rebuild (``_split_pairs``; a view on the CPU)."""

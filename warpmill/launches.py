@@ -103,6 +103,19 @@ class Launches:
         rec[0].launch()
         self.launch_counts[name] += 1
 
+    def _host_launch(self, name: str, kernel, inputs, key, off: int, cnt: int, off_index: int = 0,
+                     capture: bool = False):
+        """A launch the host makes outside the steps (a rebuild's): recorded and replayed on the
+        CPU (``_recorded``: packing a launch's struct arguments costs more than a small mill's
+        whole rebuild), a plain launch elsewhere; counted in ``launch_counts``, except in the
+        device loop's capture (``capture``), which counts its rebuilds itself."""
+        if self.device.is_cpu and not capture:
+            self._recorded(name, kernel, inputs, key, off, cnt, off_index)
+            return
+        wp.launch(kernel, dim=cnt, device=self.device, inputs=inputs)
+        if not capture:
+            self.launch_counts[name] += 1
+
     def _step_launch(self, lst: int, off: int, cnt: int, slot: int):
         """The step kernel from the current State to the other, with list ``lst``."""
         self._recorded("step", self.k_step, self._step_inputs(lst, off, slot, self.state, self.state_next),

@@ -32,13 +32,9 @@ class Rebuilds:
                 kernel = self.k_build_brute
 
                 def launch(off, cnt, slot):
-                    inputs = [off, self.dmodel, ft(m.skin), x, old, new, self.walls.x_build]
-                    if self.device.is_cpu:
-                        self._recorded("build_list_brute", kernel, inputs,
-                                       ("build_list_brute", id(x), id(old), id(new), slot), off, cnt)
-                    else:
-                        wp.launch(kernel, dim=cnt, device=self.device, inputs=inputs)
-                        self.launch_counts["build_list_brute"] += 1
+                    self._host_launch("build_list_brute", kernel,
+                                      [off, self.dmodel, ft(m.skin), x, old, new, self.walls.x_build],
+                                      ("build_list_brute", id(x), id(old), id(new), slot), off, cnt)
             self.split.run(launch, kernel)
             streams.quiet(self.device)
             counts = new.count.numpy()
@@ -54,32 +50,23 @@ class Rebuilds:
         self.n_rebuilds += 1
 
     def _hash_grid(self, x, capture: bool = False):
-        """The hash grid of positions ``x`` (each world at its offset in the grid's space).
-        On the CPU, outside the device loop's rebuild (``capture``, which counts its launches
-        itself), the launch is recorded once and replayed: packing a launch's arguments costs
-        more than a small mill's whole rebuild."""
-        inputs = [x, self.dmodel.ball_world, self.world_origin, self.grid_pts]
-        if self.device.is_cpu and not capture:
-            self._recorded("grid_points", self.k_grid_points, inputs, ("grid_points", id(x)), 0, self.model.n_balls)
-        else:
-            wp.launch(self.k_grid_points, dim=self.model.n_balls, device=self.device, inputs=inputs)
-            self.launch_counts["grid_points"] += not capture
+        """The hash grid of positions ``x`` (each world at its offset in the grid's space);
+        ``capture``: in the device loop's rebuild (``Launches._host_launch``)."""
+        self._host_launch("grid_points", self.k_grid_points, [x, self.dmodel.ball_world, self.world_origin, self.grid_pts],
+                          ("grid_points", id(x)), 0, self.model.n_balls, capture=capture)
         self.grid.build(self.grid_pts, self.grid_cell)
-        self.launch_counts["hash_grid_build"] += not capture
+        if not capture:
+            self.launch_counts["hash_grid_build"] += 1
 
     def _grid_rows(self, x, old, new, off: int, cnt: int, slot: int = 0, capture: bool = False):
         """Rows off .. off + cnt - 1 of list ``new`` from the hash grid of ``x``, histories
-        carried from list ``old``, and those balls' build positions (recorded on the CPU, as
-        ``_hash_grid``; ``slot``: the CPU thread's)."""
+        carried from list ``old``, and those balls' build positions (``slot``: the CPU thread's;
+        ``capture``: as ``_hash_grid``)."""
         ft = self.float_t
         inputs = [self.grid.id, off, self.dmodel, ft(self.r_max), ft(self.model.skin), x, self.grid_pts, old, new,
                   self.walls.x_build]
-        if self.device.is_cpu and not capture:
-            self._recorded("build_list_grid", self.k_build_grid, inputs, ("build_list_grid", id(x), id(old), id(new),
-                                                                           slot), off, cnt, off_index=1)
-        else:
-            wp.launch(self.k_build_grid, dim=cnt, device=self.device, inputs=inputs)
-            self.launch_counts["build_list_grid"] += not capture
+        self._host_launch("build_list_grid", self.k_build_grid, inputs,
+                          ("build_list_grid", id(x), id(old), id(new), slot), off, cnt, off_index=1, capture=capture)
 
     def _split_pairs(self, lst):
         """Each ball's pair-sum part, the pair pass's order and where the parts meet (one CPU
@@ -90,17 +77,11 @@ class Rebuilds:
         while the sums are all zero (between steps); the order array is rewritten in place, so
         recorded launches keep it, and the threads' launches see the new meeting point
         (``_thread_launch``)."""
-        x = self.state.x
-        key = ("pair_split", id(lst), id(x), id(self.pair_order), self.n_active)
-        rec = self._launches.get(key)
-        if rec is None:
-            m = self.dmodel
-            rec = self._launches[key] = wp.launch(
-                self.k_pair_split, dim=1, device=self.device, record_cmd=True,
-                inputs=[self.n_active, m.ball_world, lst.count, lst.nbr, x, m.radius, m.world_length,
-                        int(self.features.periodic), self._pair_weight, m.pair_part, self.pair_order, self._pair_meet])
-        rec.launch()
-        self.launch_counts["pair_split"] += 1
+        x, m = self.state.x, self.dmodel
+        self._host_launch("pair_split", self.k_pair_split,
+                          [self.n_active, m.ball_world, lst.count, lst.nbr, x, m.radius, m.world_length,
+                           self._pair_weight, m.pair_part, self.pair_order, self._pair_meet],
+                          ("pair_split", id(lst), id(x), id(self.pair_order), self.n_active), 0, 1)
         meet = self._pair_meet_np if self._pair_meet_np is not None else self._pair_meet.numpy()
         self.pair_at = int(meet[0])
 
