@@ -335,8 +335,20 @@ def make_all_pairs_kernel(feat: Features):
     float_t = feat.float_t
     vec3 = feat.vec3
     T = make_types(feat)
-    common = make_common(feat)
-    min_image, contact_law = common.min_image, common.contact_law
+    contact_law = make_common(feat).contact_law
+
+    @wp.func
+    def nearest_image(d: vec3, period: float_t) -> vec3:
+        """The shortest of the separations at images -1, 0, +1 along z (a slab), found by
+        trying each: the oracle does not share the kernels' ``min_image``."""
+        if wp.static(feat.periodic):
+            best = d
+            for k in range(-1, 2):
+                e = vec3(d[0], d[1], d[2] + float_t(k) * period)
+                if wp.abs(e[2]) < wp.abs(best[2]):
+                    best = e
+            return best
+        return d
 
     @wp.kernel(module="unique")
     def all_pairs_forces(
@@ -358,7 +370,7 @@ def make_all_pairs_kernel(feat: Features):
         torque = vec3(zero, zero, zero)
         for j in range(x_in.shape[0]):
             if j != i and model.ball_world[j] == w:
-                d = min_image(xi - x_in[j], model.world_length[w])
+                d = nearest_image(xi - x_in[j], model.world_length[w])
                 rsum = ri + model.radius[j]
                 dist = wp.length(d)
                 if dist < rsum and dist > zero:

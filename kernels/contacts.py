@@ -53,14 +53,27 @@ class Common(NamedTuple):
 @functools.cache
 def make_min_image(float_t, periodic: bool):
     """``min_image(d, period)``: the shortest periodic image of a separation along z (a slab's
-    axis; ``periodic`` False: ``d`` as it is)."""
+    axis; ``periodic`` False: ``d`` as it is).
+
+    For a separation of two positions of the slab, each wrapped into [0, period) (the
+    integrator wraps them every step, ``warpmill.model.build_model`` on input), so that
+    |d_z| < period: one period is added or taken away at most, by comparison, with no
+    division (it runs on every listed pair of every step, where a division and a rounding
+    were ~8 % of the headline slab's pair pass).  It gives what
+    d_z - period round(d_z / period) gives for any |d_z| < 1.5 period (at an exact tie,
+    |d_z| = period / 2, either sign)."""
     vec3 = wp.types.vector(3, dtype=float_t)
 
     @wp.func
     def min_image(d: vec3, period: float_t) -> vec3:
-        """Shortest periodic image of a separation along z."""
+        """Shortest periodic image of a separation along z (|d_z| < 1.5 period)."""
         if wp.static(periodic):
-            dz = d[2] - period * wp.floor(d[2] / period + float_t(0.5))
+            half = float_t(0.5) * period
+            dz = d[2]
+            if dz > half:
+                dz = dz - period
+            elif dz < -half:
+                dz = dz + period
             return vec3(d[0], d[1], dz)
         return d
 

@@ -267,6 +267,17 @@ def per_world(values, n_worlds: int, name: str) -> list[np.ndarray]:
     return [np.asarray(v, dtype=float) for v in values]
 
 
+def wrap_axial(x: np.ndarray, period: float) -> np.ndarray:
+    """A copy of positions ``x`` (n, 3) with z wrapped into [0, ``period``): a periodic slab's
+    balls are the same balls at any image, and its kernels take two balls' separation along z
+    to be shorter than one period (``kernels/contacts.make_min_image``)."""
+    x = np.array(x, dtype=np.float64, copy=True)
+    z = np.mod(x[:, 2], period)
+    z[z >= period] = 0.0  # np.mod of a tiny negative value rounds up to the period itself
+    x[:, 2] = z
+    return x
+
+
 def build_model(
     scenes: Scene | list[Scene],
     positions: np.ndarray | None = None,
@@ -296,6 +307,8 @@ def build_model(
     for w, (s, g) in enumerate(zip(scenes, liners)):
         if positions is not None:
             x = positions[w].reshape(-1, 3)
+            if s.domain.dimension == "slab":  # the slab's axial coordinate into [0, T), as the integrator keeps it
+                x = wrap_axial(x, slice_thickness(s))
             d = np.full(len(x), s.max_diameter()) if diameters is None else diameters[w].reshape(-1)
             if len(d) != len(x):
                 raise ValueError(f"diameters of world {w}: {len(d)} given for {len(x)} positions")
