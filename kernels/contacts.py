@@ -58,8 +58,9 @@ def make_min_image(float_t, periodic: bool):
     For a separation of two positions of the slab, each wrapped into [0, period) (the
     integrator wraps them every step, ``warpmill.model.build_model`` on input), so that
     |d_z| < period: one period is added or taken away at most, by comparison, with no
-    division (it runs on every listed pair of every step, where a division and a rounding
-    were ~8 % of the headline slab's pair pass).  It gives what
+    division (it runs on every listed pair of every step; the division and rounding it
+    replaces cost nothing measurable, hidden behind the load of x_j: headline, frozen A/B
+    median 1.000 over 6 rounds).  It gives what
     d_z - period round(d_z / period) gives for any |d_z| < 1.5 period (at an exact tie,
     |d_z| = period / 2, either sign)."""
     vec3 = wp.types.vector(3, dtype=float_t)
