@@ -27,6 +27,15 @@ import functools
 import warp as wp
 
 
+ROTATION_EPS = {wp.float32: 2.0**-24, wp.float64: 2.0**-53}
+"""The spring's rotation restores its length only where (xi . n)^2 > eps |xi|^2: below, the
+projection shortens it by a factor 1 - (xi . n)^2 / (2 |xi|^2) that differs from 1 by less than
+the scalar's rounding, and the square root and division of the rescale are skipped (as LAMMPS's
+granular history skips its frame update under a tolerance).  What a skipped rescale leaves off
+(under half a unit in the last place a step) is booked as tangential dissipation, since the
+energy balance takes the spring's energy before and after the step."""
+
+
 @functools.cache
 def make_law(float_t, friction: bool, clip_normal: bool, dim: int = 3):
     """Build the contact law for scalar type ``float_t`` (wp.float32 / wp.float64).
@@ -38,6 +47,7 @@ def make_law(float_t, friction: bool, clip_normal: bool, dim: int = 3):
     """
     vec3 = wp.types.vector(3, dtype=float_t)
     vec = wp.types.vector(dim, dtype=float_t)
+    rotation_eps = float_t(ROTATION_EPS[float_t])
 
     @wp.struct
     class ContactOut:
@@ -88,14 +98,18 @@ def make_law(float_t, friction: bool, clip_normal: bool, dim: int = 3):
         diss_t = zero
         if wp.static(friction):
             v_t = v_rel - n * vn
-            # rotate the spring onto the tangent plane, keeping its length (skipped while it is zero)
+            # rotate the spring onto the tangent plane, keeping its length (skipped while it is
+            # zero); the length is restored only where the projection shortened it by more than
+            # the scalar's rounding (ROTATION_EPS): a lasting contact's normal turns little a step
             h_len2 = wp.dot(hist, hist)
             h = hist
             if h_len2 > zero:
-                h = hist - n * wp.dot(hist, n)
-                h_proj2 = wp.dot(h, h)
-                if h_proj2 > zero:
-                    h = h * wp.sqrt(h_len2 / h_proj2)
+                h_n = wp.dot(hist, n)
+                h = hist - n * h_n
+                if h_n * h_n > rotation_eps * h_len2:
+                    h_proj2 = wp.dot(h, h)
+                    if h_proj2 > zero:
+                        h = h * wp.sqrt(h_len2 / h_proj2)
             h_new = h + v_t * dt
             c_t = damp_t * sqrt_m
             f_t = -k_s * h_new - c_t * v_t
