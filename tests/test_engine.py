@@ -345,3 +345,48 @@ def test_explicit_positions_of_a_batch_go_one_list_per_world():
         build_model(scenes, filled.x0)
     with pytest.raises(ValueError, match="diameters of world 1: 3 given for 10 positions"):
         build_model(scenes, per, [np.full(10, 0.03), np.full(3, 0.03), np.full(10, 0.03)])
+
+
+@pytest.mark.parametrize("dim", DIMS)
+def test_given_balls_outside_the_mill_or_not_finite_are_refused(dim):
+    """Positions, diameters, velocities and spins given by the caller: a centre outside the
+    liner's outer radius (or beyond an end wall, or off a 2D mill's plane), a non-finite value,
+    a diameter <= 0 or rows that are not (x, y, z) each raise an error naming the field, the ball
+    and the allowed range; the charge the fill made, given back, is accepted."""
+    from warpmill.model import build_model
+
+    s = scene(dim)
+    m = build_model(s)
+    x, d = m.x0.copy(), 2 * m.radius
+    build_model(s, x, d)
+    outer = s.geometry().outer_radius
+
+    def moved(k, delta):
+        y = x.copy()
+        y[k] += delta
+        return y
+
+    rho = np.hypot(x[5, 0], x[5, 1])
+    out = moved(5, [(outer - rho + 1e-6) * x[5, 0] / rho, (outer - rho + 1e-6) * x[5, 1] / rho, 0.0])
+    with pytest.raises(ValueError, match=r"positions of world 0: ball 5 is at radius .* outside the liner \(its outer radius 0.2 m\)"):
+        build_model(s, out)
+    with pytest.raises(ValueError, match="positions of world 0: ball 2 has a non-finite coordinate"):
+        build_model(s, moved(2, [np.nan, 0.0, 0.0]))
+    with pytest.raises(ValueError, match=r"positions of world 0: shape \(\d+, 2\) is not one \(x, y, z\) row per ball"):
+        build_model(s, x[:, :2])
+    bad_d = d.copy()
+    bad_d[7] = 0.0
+    with pytest.raises(ValueError, match="diameters of world 0: ball 7 has diameter 0.0; must be finite and > 0"):
+        build_model(s, x, bad_d)
+    if dim == "3d":
+        with pytest.raises(ValueError, match=r"ball 4 is at z = -0.001 m, outside the end walls; centres must have 0 <= z <= mill.length = 0.4 m"):
+            build_model(s, moved(4, [0.0, 0.0, -0.001 - x[4, 2]]))
+    if dim == "2d":
+        with pytest.raises(ValueError, match="ball 3 is at z = 0.01 m; a 2D mill's discs lie in the plane z = 0"):
+            build_model(s, moved(3, [0.0, 0.0, 0.01]))
+    v = np.zeros_like(x)
+    v[9, 1] = np.inf
+    with pytest.raises(ValueError, match="velocities: ball 9 has a non-finite value"):
+        Simulation(s, positions=x, velocities=v, threads=1, overlaps="allow")
+    with pytest.raises(ValueError, match=r"spins: shape \(\d+, 2\) is not one"):
+        Simulation(s, positions=x, spins=v[:, :2], threads=1, overlaps="allow")

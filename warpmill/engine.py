@@ -30,7 +30,7 @@ from . import state as st
 from .device import init_warp
 from .event_log import EventLog
 from .threads import Split
-from .model import Model, build_model, neighbor_build, per_world
+from .model import Model, build_model, neighbor_build, per_world, rows_of_three
 from .flags import DRAIN_EVERY, FlagLooks
 from .gpu_defaults import GPU_DEFAULTS, gpu_engine_defaults, gpu_pair_list
 from .launches import Launches
@@ -201,11 +201,13 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         x0 = m.x0
         # velocities and spins: one (n, 3) array for all balls, or a list per world as positions
         v0, w0 = (np.zeros((n, 3)) if a is None else np.concatenate(
-            [p.reshape(-1, 3) for p in per_world(a, m.n_worlds if isinstance(a, (list, tuple)) else 1, name)])
+            [rows_of_three(p, name) for p in per_world(a, m.n_worlds if isinstance(a, (list, tuple)) else 1, name)])
             for a, name in ((velocities, "velocities"), (spins, "spins")))
         for a, name in ((v0, "velocities"), (w0, "spins")):
             if len(a) != n:
                 raise ValueError(f"{name}: {len(a)} given for {n} balls")
+            if not np.isfinite(a).all():
+                raise ValueError(f"{name}: ball {int(np.flatnonzero(~np.isfinite(a).all(1))[0])} has a non-finite value")
         self.state = st.new_state(T, v3, x0, v0, w0, m.n_worlds, dev)
         """The balls now (``kernels/types.py`` State)."""
         self.state_next = st.new_state(T, v3, x0, v0, w0, m.n_worlds, dev)

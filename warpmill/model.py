@@ -267,6 +267,48 @@ def per_world(values, n_worlds: int, name: str) -> list[np.ndarray]:
     return [np.asarray(v, dtype=float) for v in values]
 
 
+def rows_of_three(a, name: str) -> np.ndarray:
+    """``a`` as (n, 3) rows of floats, or an error naming ``name``."""
+    a = np.asarray(a, dtype=float)
+    if a.size % 3 or (a.ndim == 2 and a.shape[1] != 3) or a.ndim > 2:
+        raise ValueError(f"{name}: shape {a.shape} is not one (x, y, z) row per ball, (n, 3)")
+    return a.reshape(-1, 3)
+
+
+def check_given_balls(x: np.ndarray, d: np.ndarray, scene: Scene, geometry: LinerGeometry, w: int) -> None:
+    """Balls given by the caller (positions ``x``, diameters ``d``) must be balls of world
+    ``w``'s mill: finite, of positive diameter, with their centres inside the liner's outer
+    radius (and, in 3D, between the end walls; in 2D in the plane z = 0).  A centre outside
+    cannot be pushed back by the liner, whose contact pushes it further out."""
+    name = f"positions of world {w}"
+    bad = ~np.isfinite(x).all(1)
+    if bad.any():
+        raise ValueError(f"{name}: ball {int(np.flatnonzero(bad)[0])} has a non-finite coordinate")
+    bad = ~(np.isfinite(d) & (d > 0))
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"diameters of world {w}: ball {k} has diameter {float(d[k])!r}; must be finite and > 0")
+    rho = np.hypot(x[:, 0], x[:, 1])
+    out = rho >= geometry.outer_radius
+    if out.any():
+        k = int(np.flatnonzero(out)[0])
+        raise ValueError(f"{name}: ball {k} is at radius {rho[k]:.6g} m from the axis, outside the liner "
+                         f"(its outer radius {geometry.outer_radius:.6g} m); centres must lie inside it")
+    dim = scene.domain.dimension
+    if dim == "3d":
+        length = scene.mill.length
+        out = (x[:, 2] < 0.0) | (x[:, 2] > length)
+        if out.any():
+            k = int(np.flatnonzero(out)[0])
+            raise ValueError(f"{name}: ball {k} is at z = {x[k, 2]:.6g} m, outside the end walls; "
+                             f"centres must have 0 <= z <= mill.length = {length:g} m")
+    elif dim == "2d":
+        out = x[:, 2] != 0.0
+        if out.any():
+            k = int(np.flatnonzero(out)[0])
+            raise ValueError(f"{name}: ball {k} is at z = {x[k, 2]:.6g} m; a 2D mill's discs lie in the plane z = 0")
+
+
 def wrap_axial(x: np.ndarray, period: float) -> np.ndarray:
     """A copy of positions ``x`` (n, 3) with z wrapped into [0, ``period``): a periodic slab's
     balls are the same balls at any image, and its kernels take two balls' separation along z
@@ -306,12 +348,13 @@ def build_model(
             diameters = per_world(diameters, len(scenes), "diameters")
     for w, (s, g) in enumerate(zip(scenes, liners)):
         if positions is not None:
-            x = positions[w].reshape(-1, 3)
+            x = rows_of_three(positions[w], f"positions of world {w}")
             if s.domain.dimension == "slab":  # the slab's axial coordinate into [0, T), as the integrator keeps it
                 x = wrap_axial(x, slice_thickness(s))
             d = np.full(len(x), s.max_diameter()) if diameters is None else diameters[w].reshape(-1)
             if len(d) != len(x):
                 raise ValueError(f"diameters of world {w}: {len(d)} given for {len(x)} positions")
+            check_given_balls(x, d, s, g, w)
         else:
             rng = np.random.default_rng(s.run.seed)  # a world fills alike alone or in a batch
             x, d = place_balls(s, g.inner_radius, rng)
