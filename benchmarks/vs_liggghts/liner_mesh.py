@@ -11,7 +11,7 @@ space of the cross-section, counter-clockwise (mill interior on the left of ever
   the sag R (1 - cos(arc_deg / 2)), 1.9 um for R = 0.2 m at 0.5 deg).
 
 ``extrude`` turns every outline edge into a vertical quad from z0 to z1 (two triangles), normals
-pointing into the mill; ``write_stl`` writes ASCII STL.  A polyline liner is its polygon, a plain
+pointing into the mill; ``end_disc`` closes a full 3D mill's ends; ``write_stl`` writes ASCII STL.  A polyline liner is its polygon, a plain
 liner the sampled circle.
 """
 
@@ -127,6 +127,76 @@ def read_stl(path) -> np.ndarray:
     return np.array(vs).reshape(-1, 3, 3)
 
 
-def liner_mesh(scene, thickness: float, arc_deg: float = 0.5) -> np.ndarray:
-    """Triangles of the scene's liner, extruded over z in [0, thickness] (the slab's period)."""
-    return extrude(liner_outline(scene.geometry(), arc_deg), 0.0, thickness)
+MAX_LAYER = 0.2
+"""Longest extrusion of one quad [m] (``liner_mesh``)."""
+INNER_RING = 0.85
+"""Radius of the end disc's first inner ring, as a fraction of the liner's smallest radius."""
+
+
+def end_disc(outline: np.ndarray, z: float, up: bool) -> np.ndarray:
+    """(T, 3, 3) triangles tiling the free cross-section inside ``outline`` at height ``z`` (an
+    end wall), normal +z (``up``) or -z.  The outline must be star-shaped about the axis (every
+    ray from the axis crosses it once, as the lifter profiles do).  A band of quads joins the
+    outline to a circle at ``INNER_RING`` of its smallest radius, through the same angles; then
+    circles of half as many vertices each, 0.75 times the radius, down to 12 or fewer, closed by
+    a fan: no vertex is shared by more than ~8 triangles (LIGGGHTS's meshes keep neighbour lists
+    per element)."""
+    p = np.asarray(outline, dtype=float)
+    rad = np.hypot(p[:, 0], p[:, 1])
+    ang = np.arctan2(p[:, 1], p[:, 0])
+    turn = np.mod(np.diff(np.concatenate([ang, ang[:1]])), 2.0 * math.pi)
+    if not (np.all(turn > 0) and np.all(turn < math.pi) and abs(turn.sum() - 2.0 * math.pi) < 1e-9):
+        raise ValueError("end_disc: the outline is not star-shaped about the axis (counter-clockwise)")
+    tris = []
+
+    def tri(a, b, c):
+        tris.append((a, b, c) if up else (a, c, b))
+
+    r = INNER_RING * rad.min()
+    outer = p
+    inner = r * np.column_stack([np.cos(ang), np.sin(ang)])
+    n = len(p)
+    for i in range(n):  # the band: quads between the outline and the first circle
+        j = (i + 1) % n
+        tri(inner[i], outer[i], outer[j])
+        tri(inner[i], outer[j], inner[j])
+    ring_ang = ang
+    while len(ring_ang) > 12:  # halve the vertices, 0.75 times the radius
+        keep = ring_ang[0::2]
+        r_in = 0.75 * r
+        a_pts = r * np.column_stack([np.cos(ring_ang), np.sin(ring_ang)])
+        b_pts = r_in * np.column_stack([np.cos(keep), np.sin(keep)])
+        m = len(ring_ang)
+        for k in range(len(keep)):
+            i0 = 2 * k
+            b0, b1 = b_pts[k], b_pts[(k + 1) % len(keep)]
+            if i0 + 1 < m:
+                i1, i2 = i0 + 1, (i0 + 2) % m
+                tri(b0, a_pts[i0], a_pts[i1])
+                tri(b0, a_pts[i1], b1)
+                tri(b1, a_pts[i1], a_pts[i2])
+            else:  # an odd count: the last outer vertex closes on the first one, under the first kept
+                tri(b0, a_pts[i0], a_pts[0])
+                tri(b0, a_pts[0], b1)
+        ring_ang, r = keep, r_in
+    ring = r * np.column_stack([np.cos(ring_ang), np.sin(ring_ang)])
+    centre = np.zeros(2)
+    for k in range(len(ring)):
+        tri(centre, ring[k], ring[(k + 1) % len(ring)])
+    t2 = np.array(tris)
+    return np.concatenate([t2, np.full(t2.shape[:2] + (1,), z)], axis=2)
+
+
+def liner_mesh(scene, thickness: float, arc_deg: float = 0.5, end_walls: bool = False) -> np.ndarray:
+    """Triangles of the scene's liner, extruded over z in [0, thickness] (the slab's period, or
+    the mill's length); ``end_walls``: with the two end walls of a full 3D mill, discs at z = 0
+    and z = thickness closing the free cross-section, normals into the mill."""
+    outline = liner_outline(scene.geometry(), arc_deg)
+    # in layers of at most MAX_LAYER: LIGGGHTS refuses triangles with an angle under its
+    # curvature (0.26 deg), which a 1.7 mm chord 0.4 m long has
+    layers = max(1, int(math.ceil(thickness / MAX_LAYER - 1e-9)))
+    zs = np.linspace(0.0, thickness, layers + 1)
+    tris = np.concatenate([extrude(outline, z0, z1) for z0, z1 in zip(zs[:-1], zs[1:])])
+    if end_walls:
+        tris = np.concatenate([tris, end_disc(outline, 0.0, True), end_disc(outline, thickness, False)])
+    return tris

@@ -1,7 +1,7 @@
 """warpmill against LIGGGHTS on the same mill, the same contact law, the same cores.
 
     .venv/bin/python benchmarks/vs_liggghts/run.py [--quick] [--out results.json]
-        [--cases headline,reference] [--ranks 1,2] [--threads 1,2] [--steps-per-contact 40]
+        [--cases headline,reference,3d] [--ranks 1,2] [--threads 1,2] [--steps-per-contact 40]
         [--reference-steady] [--arc-deg 0.5] [--workdir DIR] [--no-install]
 
 Installs Debian's ``liggghts`` package when it is absent (apt-get, nothing else is downloaded),
@@ -47,6 +47,8 @@ CASES = {
                  "overrides": SLAB + ["domain.slab_thickness=0.2", "media.diameter=0.01"]},
     "reference": {"title": "slab reference: 90 mm slab, 30 mm balls (144), J 30 %, 45 deg lifters, 75 % critical",
                   "overrides": SLAB},
+    "3d": {"title": "full 3D mill 0.4 m long with end walls, 10 mm balls (17280), J 30 %, 45 deg lifters, 75 % critical",
+           "overrides": ["domain.dimension=3d", "media.diameter=0.01"]},
 }
 
 
@@ -149,12 +151,13 @@ def prepare_liggghts(scene, workdir: Path, args) -> dict:
     model = build_model(scene)
     pl = plan(scene)
     p = mapping.liggghts_params(scene)
-    thick = scene.slab_thickness()
+    slab = scene.domain.dimension == "slab"
+    thick = scene.slab_thickness() if slab else scene.mill.length
     workdir.mkdir(parents=True, exist_ok=True)
-    tris = liner_mesh.liner_mesh(scene, thick, args.arc_deg)
+    tris = liner_mesh.liner_mesh(scene, thick, args.arc_deg, end_walls=not slab)
     liner_mesh.write_stl(workdir / "liner.stl", tris)
     R = scene.mill.radius
-    deck.write_data(workdir / "balls.data", model.x0, p.diameter, p.density, R + deck.MARGIN, thick)
+    deck.write_data(workdir / "balls.data", model.x0, p.diameter, p.density, R + deck.MARGIN, thick, periodic=slab)
     info = {"n_balls": int(len(model.x0)), "dt_s": pl.dt, "settle_steps": pl.settle_steps,
             "rotation_steps": pl.rotation_steps, "sample_every": pl.sample_every, "skin_m": model.skin,
             "triangles": int(len(tris)), "arc_deg": args.arc_deg,
@@ -329,7 +332,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a smoke run: 0.02 s settle, 0.01 revolution")
     ap.add_argument("--out", help="write the results as JSON here")
-    ap.add_argument("--cases", default="headline,reference", help="comma-separated: headline, reference")
+    ap.add_argument("--cases", default="headline,reference", help="comma-separated: headline, reference, 3d")
     ap.add_argument("--ranks", default="1,2", help="LIGGGHTS MPI rank counts (default 1,2; empty: skip LIGGGHTS)")
     ap.add_argument("--threads", default="1,2", help="warpmill CPU threads (default 1,2; empty: skip warpmill)")
     ap.add_argument("--steps-per-contact", type=float, default=40.0,
