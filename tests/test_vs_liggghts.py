@@ -156,3 +156,57 @@ def test_deck_and_data_follow_the_scene(scene, tmp_path):
     assert np.all((atoms[:, 6] >= 0) & (atoms[:, 6] < 0.2))
     log = "Loop time of 0.253467 on 2 procs for 758 steps with 144 atoms, finish time X\n"
     assert deck.parse_loops(log) == [{"time_s": 0.253467, "procs": 2, "steps": 758, "atoms": 144}]
+
+
+def test_full_3d_mill_mesh_closes_the_ends(tmp_path):
+    """The 3D case's liner mesh: the shell and lifters extruded over the mill's length in layers
+    of at most 0.2 m, and two end discs that tile the free cross-section exactly (its area, no
+    overlap: every triangle counter-clockwise seen from inside the mill), normals into the mill,
+    their rims the outline's own vertices, no vertex shared by more than 9 triangles."""
+    s = warpmill.load_scene(None, ["domain.dimension=3d", "media.diameter=0.01"])
+    L, arc = s.mill.length, 0.5
+    outline = liner_mesh.liner_outline(s.geometry(), arc)
+    path = tmp_path / "liner.stl"
+    liner_mesh.write_stl(path, liner_mesh.liner_mesh(s, L, arc, end_walls=True))
+    tris = liner_mesh.read_stl(path)
+    n = liner_mesh.normals(tris)
+    flat = np.isclose(np.abs(n[:, 2]), 1.0)
+    walls, discs = tris[~flat], tris[flat]
+    assert len(walls) == 2 * 2 * len(outline)  # two layers of 0.2 m
+    assert np.allclose(n[~flat, 2], 0.0, atol=1e-9)
+    x, y = outline.T
+    free_area = 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+    for z, sign in ((0.0, 1.0), (L, -1.0)):
+        d = discs[np.isclose(discs[:, 0, 2], z)]
+        assert np.allclose(d[..., 2], z)
+        assert np.allclose(liner_mesh.normals(d)[:, 2], sign)  # +z at z = 0, -z at z = L: into the mill
+        # signed areas seen from inside all positive and summing to the free area: a tiling
+        e1, e2 = d[:, 1, :2] - d[:, 0, :2], d[:, 2, :2] - d[:, 0, :2]
+        signed = sign * 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        assert np.all(signed > 0)
+        assert signed.sum() == pytest.approx(free_area, rel=1e-12)
+        pts = np.round(d[..., :2].reshape(-1, 2), 9)
+        keys, counts = np.unique(pts, axis=0, return_counts=True)
+        assert counts.max() <= 9
+        rim = {tuple(p) for p in np.round(outline, 9)}
+        assert rim <= {tuple(k) for k in keys}  # the disc meets the walls at the outline's vertices
+        assert np.all(_inside(outline, d[..., :2].mean(axis=1)))
+    with pytest.raises(ValueError, match="not star-shaped"):
+        liner_mesh.end_disc(outline[::-1], 0.0, True)
+
+
+def test_deck_and_data_of_the_full_3d_mill(tmp_path):
+    from warpmill.model import build_model
+
+    s = warpmill.load_scene(None, ["domain.dimension=3d", "media.diameter=0.01"])
+    text = deck.deck(s, settle_steps=10, rotation_steps=10, sample_every=5, dt=1e-6, skin=0.002, ranks=2)
+    assert "boundary f f f" in text
+    x0 = build_model(s).x0
+    deck.write_data(tmp_path / "balls.data", x0, 0.01, 7800.0, 0.21, s.mill.length, periodic=False)
+    lines = (tmp_path / "balls.data").read_text().splitlines()
+    assert f"{-deck.MARGIN:.9g} {s.mill.length + deck.MARGIN:.12g} zlo zhi" in lines
+    atoms = np.array([[float(v) for v in ln.split()] for ln in lines[lines.index("Atoms") + 2:]])
+    assert np.allclose(atoms[:, 4:7], x0, atol=1e-12)
+    with pytest.raises(ValueError, match="runs slab and 3d scenes, not domain.dimension = '2d'"):
+        deck.deck(warpmill.load_scene(None, ["domain.dimension=2d"]), settle_steps=1, rotation_steps=1,
+                  sample_every=1, dt=1e-6, skin=0.002, ranks=1)
