@@ -268,9 +268,10 @@ def per_world(values, n_worlds: int, name: str) -> list[np.ndarray]:
 
 
 def rows_of_three(a, name: str) -> np.ndarray:
-    """``a`` as (n, 3) rows of floats, or an error naming ``name``."""
+    """``a`` as (n, 3) rows of floats (any array whose last axis holds x, y, z, or a flat one
+    of 3 n values), or an error naming ``name``."""
     a = np.asarray(a, dtype=float)
-    if a.size % 3 or (a.ndim == 2 and a.shape[1] != 3) or a.ndim > 2:
+    if a.size % 3 or (a.ndim >= 2 and a.shape[-1] != 3):
         raise ValueError(f"{name}: shape {a.shape} is not one (x, y, z) row per ball, (n, 3)")
     return a.reshape(-1, 3)
 
