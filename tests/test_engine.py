@@ -390,3 +390,26 @@ def test_given_balls_outside_the_mill_or_not_finite_are_refused(dim):
         Simulation(s, positions=x, velocities=v, threads=1, overlaps="allow")
     with pytest.raises(ValueError, match=r"spins: shape \(\d+, 2\) is not one"):
         Simulation(s, positions=x, spins=v[:, :2], threads=1, overlaps="allow")
+
+
+def test_drive_and_step_arguments_are_checked():
+    """The liner's speed and angle (one finite value, or one per world) and the number of steps
+    (a whole number >= 0) are refused otherwise, with the field named; nothing is stepped."""
+    sim = Simulation([scene("2d")] * 2, threads=1)
+    x0 = sim.state_numpy()[0]
+    with pytest.raises(ValueError, match="omega = nan: must be finite"):
+        sim.set_omega(float("nan"))
+    with pytest.raises(ValueError, match=r"omega: \(3,\) given; one value, or one per world \(2\)"):
+        sim.set_omega([1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="theta = inf: must be finite"):
+        sim.set_liner_angle(float("inf"))
+    for bad in (-1, 1.5, True, "10"):
+        with pytest.raises(ValueError, match=f"n_steps = {bad!r}: must be a whole number >= 0"):
+            sim.step(bad)
+    assert sim.step_index == 0
+    np.testing.assert_array_equal(sim.state_numpy()[0], x0)
+    sim.set_omega(np.array([1.0, -2.0]))
+    sim.step(np.int64(3))
+    sim.step(0)
+    assert sim.step_index == 3
+    np.testing.assert_allclose(sim.liner_angle(), [3.0 * sim.dt, -6.0 * sim.dt])

@@ -397,6 +397,9 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         device steps (a GPU's first graph of the call is queued, not waited for, when it is
         called; on the CPU, or without a graph, it is called at the end): ``warpmill.run`` runs
         the last sample's job so.  An exception it raises leaves the call at once."""
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
+            raise ValueError(f"n_steps = {n_steps!r}: must be a whole number >= 0")
+        n_steps = int(n_steps)
         if self.device_loop:
             self._loop_steps(n_steps, overlap)
         else:
@@ -486,7 +489,7 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
     def set_omega(self, omega: np.ndarray | float):
         """Set the liner's angular velocity about +z [rad/s] per world, keeping the
         liner angle continuous."""
-        omega = np.broadcast_to(np.asarray(omega, dtype=np.float64), self.omega_np.shape).copy()
+        omega = self._per_world(omega, "omega")
         theta_now = self.liner_angle()
         self.theta0_np = theta_now - omega * self.dt * self.step_index
         self.omega_np = omega
@@ -498,10 +501,20 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
 
     def set_liner_angle(self, theta: np.ndarray | float):
         """Put the liner at angle ``theta`` [rad] per world now (e.g. to resume a saved charge)."""
-        theta = np.broadcast_to(np.asarray(theta, dtype=np.float64), self.omega_np.shape)
+        theta = self._per_world(theta, "theta")
         self.theta0_np = theta - self.omega_np * self.dt * self.step_index
         self.dmodel.world_theta0.assign(self.theta0_np)
         self.rotate_liners()
+
+    def _per_world(self, value, name: str) -> np.ndarray:
+        """One finite value for every world, or one for each (n_worlds,), as a float64 array."""
+        a = np.asarray(value, dtype=np.float64)
+        k = self.model.n_worlds
+        if a.ndim > 1 or (a.ndim == 1 and len(a) != k):
+            raise ValueError(f"{name}: {a.shape} given; one value, or one per world ({k})")
+        if not np.isfinite(a).all():
+            raise ValueError(f"{name} = {value!r}: must be finite")
+        return np.broadcast_to(a, self.omega_np.shape).copy()
 
     def rotate_liners(self):
         """Write the cosine and sine of each world's liner angle at the current step into the
