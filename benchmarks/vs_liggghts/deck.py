@@ -4,8 +4,8 @@ The deck reproduces one warpmill scene, a slab (periodic along z, the mill axis)
 mill (its end walls two discs of the liner mesh, turning with it):
 
 - ``read_data balls.data``: the box (x, y: the shell radius + a margin; z: [0, slab period),
-  periodic, or the mill's length and a margin) and every ball at warpmill's own initial position (``warpmill.model.build_model(scene).x0``),
-  at rest, type 1;
+  periodic, or the mill's length and a margin) and every ball at warpmill's own initial
+  position (``warpmill.model.build_model(scene).x0``), at rest, type 1;
 - contacts: ``pair_style gran model hooke/stiffness tangential history`` and the same model for
   ``fix wall/gran`` on the liner mesh (type 2), parameters from ``mapping.liggghts_params``;
 - the liner: ``fix mesh/surface/stress`` of the STL from ``liner_mesh`` with ``reference_point 0 0 0``

@@ -11,8 +11,8 @@ space of the cross-section, counter-clockwise (mill interior on the left of ever
   the sag R (1 - cos(arc_deg / 2)), 1.9 um for R = 0.2 m at 0.5 deg).
 
 ``extrude`` turns every outline edge into a vertical quad from z0 to z1 (two triangles), normals
-pointing into the mill; ``end_disc`` closes a full 3D mill's ends; ``write_stl`` writes ASCII STL.  A polyline liner is its polygon, a plain
-liner the sampled circle.
+pointing into the mill; ``end_disc`` closes a full 3D mill's ends; ``write_stl`` writes ASCII
+STL.  A polyline liner is its polygon, a plain liner the sampled circle.
 """
 
 from __future__ import annotations
@@ -139,8 +139,8 @@ def end_disc(outline: np.ndarray, z: float, up: bool) -> np.ndarray:
     ray from the axis crosses it once, as the lifter profiles do).  A band of quads joins the
     outline to a circle at ``INNER_RING`` of its smallest radius, through the same angles; then
     circles of half as many vertices each, 0.75 times the radius, down to 12 or fewer, closed by
-    a fan: no vertex is shared by more than ~8 triangles (LIGGGHTS's meshes keep neighbour lists
-    per element)."""
+    a fan: few triangles share a vertex (at most 9 on the reference mill; LIGGGHTS's meshes keep
+    neighbour lists per element)."""
     p = np.asarray(outline, dtype=float)
     rad = np.hypot(p[:, 0], p[:, 1])
     ang = np.arctan2(p[:, 1], p[:, 0])
@@ -153,13 +153,12 @@ def end_disc(outline: np.ndarray, z: float, up: bool) -> np.ndarray:
         tris.append((a, b, c) if up else (a, c, b))
 
     r = INNER_RING * rad.min()
-    outer = p
     inner = r * np.column_stack([np.cos(ang), np.sin(ang)])
     n = len(p)
     for i in range(n):  # the band: quads between the outline and the first circle
         j = (i + 1) % n
-        tri(inner[i], outer[i], outer[j])
-        tri(inner[i], outer[j], inner[j])
+        tri(inner[i], p[i], p[j])
+        tri(inner[i], p[j], inner[j])
     ring_ang = ang
     while len(ring_ang) > 12:  # halve the vertices, 0.75 times the radius
         keep = ring_ang[0::2]
