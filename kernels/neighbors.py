@@ -1,4 +1,14 @@
-"""Neighbour search: Warp hash grid plus a Verlet list with a skin.
+"""Neighbour search: a hashed cell grid plus a Verlet list with a skin.
+
+The grid (``CellGrid``) is built from kernels and one radix sort only, so that the device
+loop can rebuild it inside a conditional branch of a CUDA graph (``kernels/loop.py``): Warp's
+``wp.HashGrid.build`` copies its descriptor from pageable host memory, which a conditional
+body may not hold (the graph then fails to instantiate; ``benchmarks/gpu_capture_probe.py``).
+Each point's cell is hashed as Warp's is, its cell coordinates wrapped by the grid's dims; the
+points are sorted by cell, and ``start[c]`` is where cell c's run begins.  ``start`` is never
+cleared: a query reads cell c's run from ``start[c]`` while the sorted key is c, so an empty
+cell's stale entry (from an earlier build) yields nothing, and a build costs no pass over the
+cells.
 
 A pair (i, j) of one world enters ball i's list when |x_i - x_j| < r_i + r_j + skin
 (in a half list, ``Features.half_list``, only when j > i: each pair is listed once).
@@ -30,6 +40,52 @@ from .features import Features
 from .types import make_types
 
 
+@wp.struct
+class CellGrid:
+    """The hashed cell grid of the list build (see the module docstring); ``warpmill.rebuild``
+    allocates and builds it."""
+
+    keys: wp.array(dtype=wp.int32)
+    """Each point's cell, sorted after a build (the first ``n_points``; the sort's room after)."""
+    ids: wp.array(dtype=wp.int32)
+    """The points in cell order (as ``keys``)."""
+    start: wp.array(dtype=wp.int32)
+    """Where each cell's run begins in ``keys`` (stale for a cell empty now: its key is not there)."""
+    n_points: int
+    inv_width: float
+    dims: wp.vec3i
+
+
+@wp.func
+def cell_coord(v: float, inv_width: float) -> int:
+    return int(wp.floor(v * inv_width))
+
+
+@wp.func
+def cell_key(grid: CellGrid, cx: int, cy: int, cz: int) -> int:
+    """The cell of grid coordinates (cx, cy, cz), each wrapped by the grid's dims."""
+    nx = grid.dims[0]
+    ny = grid.dims[1]
+    nz = grid.dims[2]
+    x = ((cx % nx) + nx) % nx
+    y = ((cy % ny) + ny) % ny
+    z = ((cz % nz) + nz) % nz
+    return (z * ny + y) * nx + x
+
+
+@wp.kernel
+def cell_starts(grid: CellGrid):
+    """After the sort: where each occupied cell's run begins."""
+    i = wp.tid()
+    c = grid.keys[i]
+    first = True
+    if i > 0:
+        if grid.keys[i - 1] == c:
+            first = False
+    if first:
+        grid.start[c] = i
+
+
 @functools.cache
 def make_neighbor_kernels(feat: Features):
     float_t = feat.float_t
@@ -42,11 +98,17 @@ def make_neighbor_kernels(feat: Features):
         x_in: wp.array(dtype=vec3),
         ball_world: wp.array(dtype=int),
         world_origin: wp.array(dtype=wp.vec3),
+        grid: CellGrid,
         pts_out: wp.array(dtype=wp.vec3),
     ):
+        """Each ball's point in the grid's space (its world at its offset) and its cell."""
         i = wp.tid()
         p = x_in[i]
-        pts_out[i] = wp.vec3(float(p[0]), float(p[1]), float(p[2])) + world_origin[ball_world[i]]
+        q = wp.vec3(float(p[0]), float(p[1]), float(p[2])) + world_origin[ball_world[i]]
+        pts_out[i] = q
+        inv = grid.inv_width
+        grid.keys[i] = cell_key(grid, cell_coord(q[0], inv), cell_coord(q[1], inv), cell_coord(q[2], inv))
+        grid.ids[i] = i
 
     @wp.func
     def partner(i: int, j: int) -> bool:
@@ -93,9 +155,51 @@ def make_neighbor_kernels(feat: Features):
             return count + 1
         return count
 
+    @wp.func
+    def grid_candidates(
+        i: int,
+        w: int,
+        p: wp.vec3,
+        query_r: float,
+        shift: float_t,
+        xi: vec3,
+        ri: float_t,
+        skin: float_t,
+        count: int,
+        grid: CellGrid,
+        model: T.Model,
+        x_in: wp.array(dtype=vec3),
+        list_old: T.NeighborList,
+        old_count: int,
+        list_new: T.NeighborList,
+    ) -> int:
+        """Ball i's candidates from the cells its query box (p +- query_r) meets, each cell
+        once (a box wider than the grid is cut to its dims); returns the new count."""
+        inv = grid.inv_width
+        x0 = cell_coord(p[0] - query_r, inv)
+        y0 = cell_coord(p[1] - query_r, inv)
+        z0 = cell_coord(p[2] - query_r, inv)
+        x1 = wp.min(cell_coord(p[0] + query_r, inv), x0 + grid.dims[0] - 1)
+        y1 = wp.min(cell_coord(p[1] + query_r, inv), y0 + grid.dims[1] - 1)
+        z1 = wp.min(cell_coord(p[2] + query_r, inv), z0 + grid.dims[2] - 1)
+        for cz in range(z0, z1 + 1):
+            for cy in range(y0, y1 + 1):
+                for cx in range(x0, x1 + 1):
+                    c = cell_key(grid, cx, cy, cz)
+                    s = grid.start[c]  # stale when c is empty now: then keys[s] is another cell's
+                    while s < grid.n_points:
+                        if grid.keys[s] != c:
+                            break
+                        j = grid.ids[s]
+                        if partner(i, j) and model.ball_world[j] == w:
+                            count = add_candidate(i, j, shift, xi, ri, skin, count, x_in, model.radius, list_old,
+                                                  old_count, list_new)
+                        s += 1
+        return count
+
     @wp.kernel(module="unique")
     def build_list_grid(
-        grid: wp.uint64,
+        grid: CellGrid,
         offset: int,
         model: T.Model,
         r_max: float_t,
@@ -115,22 +219,17 @@ def make_neighbor_kernels(feat: Features):
         count = int(0)
         p = pts[i]
         w = model.ball_world[i]
-        for j in wp.hash_grid_query(grid, p, query_r):
-            if partner(i, j) and model.ball_world[j] == w:
-                count = add_candidate(i, j, zero, xi, ri, skin, count, x_in, model.radius, list_old, old_count, list_new)
+        count = grid_candidates(i, w, p, query_r, zero, xi, ri, skin, count, grid, model, x_in, list_old, old_count,
+                                list_new)
         if wp.static(feat.periodic):
             period = model.world_length[w]
             reach = ri + r_max + skin
             if xi[2] < reach:
-                for j in wp.hash_grid_query(grid, p + wp.vec3(0.0, 0.0, float(period)), query_r):
-                    if partner(i, j) and model.ball_world[j] == w:
-                        count = add_candidate(i, j, period, xi, ri, skin, count, x_in, model.radius, list_old,
-                                              old_count, list_new)
+                count = grid_candidates(i, w, p + wp.vec3(0.0, 0.0, float(period)), query_r, period, xi, ri, skin,
+                                        count, grid, model, x_in, list_old, old_count, list_new)
             if xi[2] > period - reach:
-                for j in wp.hash_grid_query(grid, p - wp.vec3(0.0, 0.0, float(period)), query_r):
-                    if partner(i, j) and model.ball_world[j] == w:
-                        count = add_candidate(i, j, -period, xi, ri, skin, count, x_in, model.radius, list_old,
-                                              old_count, list_new)
+                count = grid_candidates(i, w, p - wp.vec3(0.0, 0.0, float(period)), query_r, -period, xi, ri, skin,
+                                        count, grid, model, x_in, list_old, old_count, list_new)
         list_new.count[i] = count
         x_build[i] = xi
 

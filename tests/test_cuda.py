@@ -94,6 +94,10 @@ def test_cuda_device_loop_without_its_rebuild_when_that_cannot_be_captured(monke
     with pytest.warns(RuntimeWarning, match="the loop's own rebuild is off"):
         a.step(1000)
     b.step(1000)
+    for sim in (a, b):  # the turning mill: more rebuilds than the settling charge's two
+        sim.set_omega(s.omega())
+        b.check_every, b.trigger = a.check_every, a.trigger
+        sim.step(1200)
     assert not a.rebuild_in_loop and a.graph_replays > 0 and a.loop_rebuilds == 0
     assert a.n_rebuilds == b.n_rebuilds > 3
     assert_same_run(a, b)

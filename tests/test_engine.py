@@ -34,14 +34,24 @@ def _pair_sets(sim):
     return rows
 
 
+@pytest.mark.parametrize("max_cells", [None, 6])
 @pytest.mark.parametrize("pair_list", ["half", "full"])
 @pytest.mark.parametrize("dim", DIMS)
-def test_grid_list_equals_brute_force(dim, pair_list):
+def test_grid_list_equals_brute_force(dim, pair_list, max_cells, monkeypatch):
+    """The hashed cell grid lists what testing every pair lists; with ``max_cells`` = 6 the
+    grid is smaller than one ball's query box (its cells wrap onto themselves), so a query
+    that visited a cell twice would list a pair twice (the row count below)."""
+    import warpmill.model
+
+    if max_cells:
+        monkeypatch.setattr(warpmill.model, "MAX_GRID_CELLS", max_cells)
     rng = np.random.default_rng(3)
     n = {"2d": 60, "slab": 250, "3d": 400}[dim]
     x = _random_charge(dim, n, rng)
     s = scene(dim)
     a = Simulation(s, positions=x, threads=1, neighbor="grid", nbr_capacity=2, overlaps="allow", pair_list=pair_list)
+    if max_cells:
+        assert min(a.model.grid_dims[:2]) < 3 and np.prod(a.model.grid_dims) <= max_cells
     b = Simulation(s, positions=x, threads=1, neighbor="brute", overlaps="allow", pair_list=pair_list)
     sa, sb = _pair_sets(a), _pair_sets(b)
     assert sa == sb
@@ -54,6 +64,13 @@ def test_grid_list_equals_brute_force(dim, pair_list):
         z = x[:, 2]
         across = [(i, j) for i, p in enumerate(sa) for j in p if abs(z[i] - z[j]) > 0.045]
         assert across
+    # rebuilt from other charges: cells empty now keep their start from the build before
+    for _ in range(2):
+        x2 = _random_charge(dim, n, rng)
+        for sim in (a, b):
+            sim.state.x.assign(x2.astype(sim.state.x.numpy().dtype))
+            sim.build_neighbors()
+        assert _pair_sets(a) == _pair_sets(b)
 
 
 @pytest.mark.parametrize("pair_list", ["half", "full"])

@@ -31,6 +31,21 @@ def test_event_dissipation_equals_contact_dissipation(dim):
     assert np.all(bb["i"] < bb["j"])  # each pair event once
 
 
+def test_events_come_in_the_order_of_their_end():
+    """Taken events are ordered by their end t1, then world, kind, ball, partner, whatever order
+    the kernels appended them in: here two CPU threads, each appending to its own buffer row
+    (a GPU's atomic counter orders them differently each run); no two share all five."""
+    s = scene("slab", **{"run.events": True})
+    sim = Simulation(s, threads=2)
+    sim.set_omega(s.omega())
+    sim.step(4000)
+    ev = sim.take_events(close_open=True)
+    assert len(ev) > 200
+    keys = np.stack([ev[f].astype(float) for f in ("t1", "world", "kind", "i", "j")], axis=1)
+    later = [tuple(b) > tuple(a) for a, b in zip(keys[:-1], keys[1:])]
+    assert all(later)
+
+
 def test_event_buffer_drained_when_it_could_fill(monkeypatch):
     """The ended-event buffer is looked at every flag check and drained only when the next
     interval could overflow it (EventLog.drain_if_full), not every few steps: with the

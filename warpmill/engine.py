@@ -34,7 +34,7 @@ from .model import Model, build_model, neighbor_build, per_world, rows_of_three
 from .flags import DRAIN_EVERY, FlagLooks
 from .gpu_defaults import GPU_DEFAULTS, gpu_engine_defaults, gpu_pair_list
 from .launches import Launches
-from .rebuild import Rebuilds
+from .rebuild import Rebuilds, make_cell_grid
 from .readout import ReadOut
 from .scene import Scene
 
@@ -248,8 +248,8 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         self.launch_counts = Counter()
         self.n_slot_overflows = 0
         self.r_max = float(m.radius.max())
-        self.grid = wp.HashGrid(*m.grid_dims, device=dev)
         self.grid_cell = 2.0 * self.r_max + m.skin
+        self.grid = make_cell_grid(n, m.grid_dims, self.grid_cell, dev)
         self.grid_pts = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.k_grid_points, self.k_build_grid, self.k_build_brute = make_neighbor_kernels(self.features)
         self.k_step = make_step_kernel(self.features)

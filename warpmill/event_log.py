@@ -72,14 +72,18 @@ class EventLog:
             self.n_drains += 1
 
     def take(self, close_open: bool = False) -> np.ndarray:
-        """Events recorded so far, then cleared; ``close_open``: also those still open, closed now."""
+        """Events recorded so far, then cleared; ``close_open``: also those still open, closed now.
+        In the order of their end (t1), then world, kind, ball and partner: the kernels append
+        with an atomic counter, so on a GPU the buffer's order changes from run to run; this
+        order does not (a contact ends at most one event a step)."""
         self.drain()
         out, self.ended = self.ended, []
         if close_open:
             out.append(self.open_events())
         if not out:
             return np.zeros(0, dtype=Event.numpy_dtype())
-        return np.concatenate(out)
+        ev = np.concatenate(out)
+        return ev[np.lexsort((ev["j"], ev["i"], ev["kind"], ev["world"], ev["t1"]))]
 
     def open_events(self) -> np.ndarray:
         """The events in progress in the active worlds (not removed), closed at the current time."""

@@ -64,7 +64,7 @@ class ReadOut:
         parts = {"model": size(self.dmodel), "states": size(self.state) + size(self.state_next),
                  "neighbor_lists": sum(size(lst) for lst in self.lists), "liner_slots": size(self.walls),
                  "accumulators": size(self.acc), "pair_sums": size(self.sums),
-                 "hash_grid": self.grid_pts.capacity + 8 * int(np.prod(self.model.grid_dims)) + 8 * self.model.n_balls}
+                 "hash_grid": self.grid_pts.capacity + size(self.grid)}
         parts["total"] = sum(parts.values())
         parts["per_ball"] = parts["total"] / max(1, self.model.n_balls)
         return parts

@@ -6,10 +6,26 @@ On the CPU the rebuild's launches are recorded once and replayed (``Launches._re
 
 from __future__ import annotations
 
+import numpy as np
 import warp as wp
+
+from warpmill.kernels.neighbors import CellGrid, cell_starts
 
 from . import state as st
 from . import streams
+
+
+def make_cell_grid(n_points: int, dims, cell_width: float, device) -> CellGrid:
+    """An empty hashed cell grid (``kernels/neighbors.py``) for ``n_points`` points, of
+    ``dims`` cells (x, y, z) of ``cell_width`` [m]; ``Rebuilds._hash_grid`` builds it."""
+    g = CellGrid()
+    g.keys = wp.zeros(2 * n_points, dtype=wp.int32, device=device)  # the radix sort's room: twice the points
+    g.ids = wp.zeros(2 * n_points, dtype=wp.int32, device=device)
+    g.start = wp.zeros(int(np.prod(dims)), dtype=wp.int32, device=device)
+    g.n_points = n_points
+    g.inv_width = 1.0 / cell_width
+    g.dims = wp.vec3i(*(int(d) for d in dims))
+    return g
 
 
 class Rebuilds:
@@ -52,18 +68,19 @@ class Rebuilds:
     def _hash_grid(self, x, capture: bool = False):
         """The hash grid of positions ``x`` (each world at its offset in the grid's space);
         ``capture``: in the device loop's rebuild (``Launches._host_launch``)."""
-        self._host_launch("grid_points", self.k_grid_points, [x, self.dmodel.ball_world, self.world_origin, self.grid_pts],
-                          ("grid_points", id(x)), 0, self.model.n_balls, capture=capture)
-        self.grid.build(self.grid_pts, self.grid_cell)
-        if not capture:
-            self.launch_counts["hash_grid_build"] += 1
+        g, n = self.grid, self.model.n_balls
+        self._host_launch("grid_points", self.k_grid_points,
+                          [x, self.dmodel.ball_world, self.world_origin, g, self.grid_pts],
+                          ("grid_points", id(x)), 0, n, capture=capture)
+        wp.utils.radix_sort_pairs(g.keys, g.ids, n)
+        self._host_launch("hash_grid_build", cell_starts, [g], ("cell_starts",), 0, n, capture=capture)
 
     def _grid_rows(self, x, old, new, off: int, cnt: int, slot: int = 0, capture: bool = False):
         """Rows off .. off + cnt - 1 of list ``new`` from the hash grid of ``x``, histories
         carried from list ``old``, and those balls' build positions (``slot``: the CPU thread's;
         ``capture``: as ``_hash_grid``)."""
         ft = self.float_t
-        inputs = [self.grid.id, off, self.dmodel, ft(self.r_max), ft(self.model.skin), x, self.grid_pts, old, new,
+        inputs = [self.grid, off, self.dmodel, ft(self.r_max), ft(self.model.skin), x, self.grid_pts, old, new,
                   self.walls.x_build]
         self._host_launch("build_list_grid", self.k_build_grid, inputs,
                           ("build_list_grid", id(x), id(old), id(new), slot), off, cnt, off_index=1, capture=capture)
