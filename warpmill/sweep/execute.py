@@ -27,14 +27,16 @@ BATCHES_PER_WORKER = 3
 ball-steps, so the workers end close together (the batches go out largest first)."""
 
 
-STREAMS_PER_GPU = 1
+STREAMS_PER_GPU = 6
 """A CUDA sweep on one GPU runs up to this many batches side by side, each on its own
-stream (``warpmill.streams``).  Measured on an H200 on 2026-12-20
-(``benchmarks/gpu_profile.py --side``: the study's 168 runs cut to 0.02 s of settling and
-0.05 revolutions, six batches): 28.4 s with 6 streams, 23.8 s with 1.  The batches are bound
-by the host's turns at Warp and the latency of a step, not by the card, so the default
-runs them one after another; ``WARPMILL_SWEEP_GPU_STREAMS=N`` (or this) runs N side by side
-(tests/test_cuda.py's side-by-side sweep gives the same files)."""
+stream (``warpmill.streams``); the reference study has six batches.  A study batch is bound
+by the latency of a step (36 us a step of its slowest world on an H100 for 1 600 balls as
+for 14 000, 2026-12-22), not by the card.  The study cut short (``benchmarks/gpu_profile.py
+--side``: 0.02 s of settling, 0.05 revolutions, 168 runs in six batches), on an H200 on
+2026-12-22: 12.07 s six side by side, 18.73 s one after another.  Before the device loop
+rebuilt its own list (2026-12-20, the host's turn at every rebuild) it was 28.4 s against
+23.8 s, and the default was 1.  ``WARPMILL_SWEEP_GPU_STREAMS=N`` (or this) sets N
+(tests/test_cuda.py's side-by-side sweep gives the same files as one batch after another)."""
 
 
 def streams_per_gpu() -> int:
