@@ -62,15 +62,17 @@ def cell_coord(v: float, inv_width: float) -> int:
 
 
 @wp.func
+def wrap_cell(c: int, n: int) -> int:
+    """Grid coordinate c wrapped into 0 .. n - 1."""
+    return ((c % n) + n) % n
+
+
+@wp.func
 def cell_key(grid: CellGrid, cx: int, cy: int, cz: int) -> int:
     """The cell of grid coordinates (cx, cy, cz), each wrapped by the grid's dims."""
     nx = grid.dims[0]
     ny = grid.dims[1]
-    nz = grid.dims[2]
-    x = ((cx % nx) + nx) % nx
-    y = ((cy % ny) + ny) % ny
-    z = ((cz % nz) + nz) % nz
-    return (z * ny + y) * nx + x
+    return (wrap_cell(cz, grid.dims[2]) * ny + wrap_cell(cy, ny)) * nx + wrap_cell(cx, nx)
 
 
 @wp.kernel
@@ -174,18 +176,36 @@ def make_neighbor_kernels(feat: Features):
         list_new: T.NeighborList,
     ) -> int:
         """Ball i's candidates from the cells its query box (p +- query_r) meets, each cell
-        once (a box wider than the grid is cut to its dims); returns the new count."""
+        once (a box wider than the grid is cut to its dims); returns the new count.  The box's
+        first cell is wrapped once (``cell_key``'s rule) and the others from it by one
+        subtraction: integer division is the dearest part of a query on the CPU."""
         inv = grid.inv_width
+        nx = grid.dims[0]
+        ny = grid.dims[1]
+        nz = grid.dims[2]
         x0 = cell_coord(p[0] - query_r, inv)
         y0 = cell_coord(p[1] - query_r, inv)
         z0 = cell_coord(p[2] - query_r, inv)
-        x1 = wp.min(cell_coord(p[0] + query_r, inv), x0 + grid.dims[0] - 1)
-        y1 = wp.min(cell_coord(p[1] + query_r, inv), y0 + grid.dims[1] - 1)
-        z1 = wp.min(cell_coord(p[2] + query_r, inv), z0 + grid.dims[2] - 1)
-        for cz in range(z0, z1 + 1):
-            for cy in range(y0, y1 + 1):
-                for cx in range(x0, x1 + 1):
-                    c = cell_key(grid, cx, cy, cz)
+        span_x = wp.min(cell_coord(p[0] + query_r, inv) - x0, nx - 1)
+        span_y = wp.min(cell_coord(p[1] + query_r, inv) - y0, ny - 1)
+        span_z = wp.min(cell_coord(p[2] + query_r, inv) - z0, nz - 1)
+        wx = wrap_cell(x0, nx)
+        wy = wrap_cell(y0, ny)
+        wz = wrap_cell(z0, nz)
+        for kz in range(span_z + 1):
+            z = wz + kz
+            if z >= nz:
+                z -= nz
+            for ky in range(span_y + 1):
+                y = wy + ky
+                if y >= ny:
+                    y -= ny
+                row = (z * ny + y) * nx
+                for kx in range(span_x + 1):
+                    x = wx + kx
+                    if x >= nx:
+                        x -= nx
+                    c = row + x
                     s = grid.start[c]  # stale when c is empty now: then keys[s] is another cell's
                     while s < grid.n_points:
                         if grid.keys[s] != c:
