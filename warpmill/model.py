@@ -128,7 +128,8 @@ with a finite number, never reached."""
 BUILD_COST_NS = {"grid_fixed": 85_000.0, "grid_ball": 180.0, "pair": 4.0}
 """What a list build costs on one CPU core [ns] (2-core VM, 2026-12-22, the study's 2d mills
 of 1 and 12 worlds, ``benchmarks/bench_rebuild.py``): the hash grid about 85 us whatever the
-mill (Warp's grid build) plus 180 ns a ball; testing every pair of a world 4 ns a pair.
+mill (the grid's build; the same for Warp's ``HashGrid`` before 2026-12-22 and the cell grid
+since, within the VM's noise) plus 180 ns a ball; testing every pair of a world 4 ns a pair.
 ``neighbor_build`` picks the cheaper."""
 
 
