@@ -29,12 +29,15 @@ def _batches(scenes):
     return out
 
 
-def time_stepping(scenes, device, steps, **kw):
+def time_stepping(scenes, device, steps, rebuild_in_loop=True, **kw):
+    """``rebuild_in_loop`` False: a device loop without its own rebuild (the host rebuilds at
+    each stop, as where the driver cannot capture the branch)."""
     import warp as wp
 
     from warpmill.engine import Simulation
 
     sim = Simulation([s.with_overrides([f'run.device="{device}"']) for s in scenes], **kw)
+    sim.rebuild_in_loop = sim.rebuild_in_loop and rebuild_in_loop
     sim.set_omega(np.array([s.omega() for s in sim.scenes]))
     sim.step(200)
     wp.synchronize_device(sim.device)
