@@ -4,7 +4,8 @@ The grid (``CellGrid``) is built from kernels and one radix sort only, so that t
 loop can rebuild it inside a conditional branch of a CUDA graph (``kernels/loop.py``): Warp's
 ``wp.HashGrid.build`` copies its descriptor from pageable host memory, which a conditional
 body may not hold (the graph then fails to instantiate; ``benchmarks/gpu_capture_probe.py``).
-Each point's cell is hashed as Warp's is, its cell coordinates wrapped by the grid's dims; the
+A point's cell is its cell coordinates wrapped by the grid's dims (so distant cells share a
+bucket, and a candidate is taken only within the cut-off and from the ball's own world); the
 points are sorted by cell, and ``start[c]`` is where cell c's run begins.  ``start`` is never
 cleared: a query reads cell c's run from ``start[c]`` while the sorted key is c, so an empty
 cell's stale entry (from an earlier build) yields nothing, and a build costs no pass over the
