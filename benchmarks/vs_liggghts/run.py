@@ -1,7 +1,7 @@
 """warpmill against LIGGGHTS on the same mill, the same contact law, the same cores.
 
     .venv/bin/python benchmarks/vs_liggghts/run.py [--quick] [--out results.json]
-        [--cases headline,reference,3d] [--ranks 1,2] [--threads 1,2] [--steps-per-contact 40]
+        [--cases headline,reference,3d,3d20,3d30,slab20] [--ranks 1,2] [--threads 1,2] [--steps-per-contact 40]
         [--reference-steady] [--arc-deg 0.5] [--workdir DIR] [--no-install]
 
 Installs Debian's ``liggghts`` package when it is absent (apt-get, nothing else is downloaded),
@@ -49,6 +49,12 @@ CASES = {
                   "overrides": SLAB},
     "3d": {"title": "full 3D mill 0.4 m long with end walls, 10 mm balls (17280), J 30 %, 45 deg lifters, 75 % critical",
            "overrides": ["domain.dimension=3d", "media.diameter=0.01"]},
+    "3d20": {"title": "full 3D mill 0.4 m long with end walls, 20 mm balls (2160), J 30 %, 45 deg lifters, 75 % critical",
+             "overrides": ["domain.dimension=3d", "media.diameter=0.02"]},
+    "3d30": {"title": "full 3D mill 0.4 m long with end walls, 30 mm balls (640), J 30 %, 45 deg lifters, 75 % critical",
+             "overrides": ["domain.dimension=3d", "media.diameter=0.03"]},
+    "slab20": {"title": "slab 0.2 m, 20 mm balls (1080), J 30 %, 45 deg lifters, 75 % critical",
+               "overrides": SLAB + ["domain.slab_thickness=0.2", "media.diameter=0.02"]},
 }
 
 
@@ -332,7 +338,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a smoke run: 0.02 s settle, 0.01 revolution")
     ap.add_argument("--out", help="write the results as JSON here")
-    ap.add_argument("--cases", default="headline,reference", help="comma-separated: headline, reference, 3d")
+    ap.add_argument("--cases", default="headline,reference", help="comma-separated: " + ", ".join(CASES))
     ap.add_argument("--ranks", default="1,2", help="LIGGGHTS MPI rank counts (default 1,2; empty: skip LIGGGHTS)")
     ap.add_argument("--threads", default="1,2", help="warpmill CPU threads (default 1,2; empty: skip warpmill)")
     ap.add_argument("--steps-per-contact", type=float, default=40.0,
