@@ -286,12 +286,9 @@ def make_pair_pass(feat: Features):
         acc_out: T.Accumulators,
         sums: T.PairSums,
     ):
-        """The pairs of ball i's row, each added to both balls: the force and its moments to
-        each; the pair's energies (dissipated, elastic, a lost spring's) all to ball i, since
-        only their sums over a world are read (``row_entry`` gives each ball's half)."""
+        """The pairs of ball i's row, each added to both balls."""
         part = model.pair_part[i]
         zero = float_t(0.0)
-        two = float_t(2.0)
         t_now = wp.float64(model.dt) * wp.float64(step_index)
         w, mat, xi, vi, wi, ri, mi, period = row_ball(i, model, state_in)
         f_i = vec3(zero, zero, zero)
@@ -304,11 +301,13 @@ def make_pair_pass(feat: Features):
             if touching:
                 f_i = f_i + force
                 t_i = t_i + torque
-                e_i = e_i + e * two
+                e_i = e_i + e
                 sums.force[part, j] = sums.force[part, j] - force
                 sums.torque[part, j] = sums.torque[part, j] + moment(arm_j, -force)
+                sums.energy[part, j] = sums.energy[part, j] + e
             elif e[1] > zero:  # a lost spring
-                e_i = e_i + e * two
+                e_i = e_i + e
+                sums.energy[part, j] = sums.energy[part, j] + e
         sums.force[part, i] = sums.force[part, i] + f_i
         sums.torque[part, i] = sums.torque[part, i] + t_i
         sums.energy[part, i] = sums.energy[part, i] + e_i
