@@ -248,8 +248,7 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         self.launch_counts = Counter()
         self.n_slot_overflows = 0
         self.r_max = float(m.radius.max())
-        self.grid_cell = 2.0 * self.r_max + m.skin
-        self.grid = make_cell_grid(n, m.grid_dims, self.grid_cell, dev)
+        self.grid = make_cell_grid(n, m.grid_dims, 2.0 * self.r_max + m.skin, dev)  # cell = the cut-off
         self.grid_pts = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.k_grid_points, self.k_build_grid, self.k_build_brute = make_neighbor_kernels(self.features)
         self.k_step = make_step_kernel(self.features)

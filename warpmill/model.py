@@ -148,7 +148,7 @@ def neighbor_build(ball_world: np.ndarray, cpu_host: bool) -> str:
 
 
 MAX_GRID_CELLS = 1 << 22
-"""Cap on the hash grid's cells (two int32 per cell: 32 MiB).  Past it the grid wraps:
+"""Cap on the hash grid's cells (one int32 per cell, ``CellGrid.start``: 16 MiB).  Past it the grid wraps:
 worlds share buckets, which costs candidate tests but never correctness (the list
 build takes only partners of the ball's own world)."""
 
