@@ -104,6 +104,10 @@ def make_types(feat: Features) -> Types:
         """Likewise for the convex corners, (w sectors + 1,)."""
         sec_pt: wp.array(dtype=int)
         """Corner indices a ball centre in the sector may touch, ascending."""
+        pt_seg_start: wp.array(dtype=int)
+        """Corner k's segments are pt_seg[pt_seg_start[k] : pt_seg_start[k + 1]], (corners + 1,)."""
+        pt_seg: wp.array(dtype=int)
+        """Segments with an end at a corner (``warpmill.model.corner_segments``)."""
 
     @wp.struct
     class State:

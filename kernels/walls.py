@@ -29,7 +29,7 @@ import functools
 
 import warp as wp
 
-from warpmill.schema import ENDWALL0_ID, ENDWALL1_ID, FIRST_ELEMENT_ID, SHELL_ID
+from warpmill.schema import CORNER_TOL, ENDWALL0_ID, ENDWALL1_ID, FIRST_ELEMENT_ID, SHELL_ID
 
 from .contacts import make_common
 from .events import make_event_funcs
@@ -107,17 +107,21 @@ def make_ball_liner(feat: Features):
         p: vec3,
         seg_a: wp.array(dtype=vec3),
         seg_b: wp.array(dtype=vec3),
-        s0: int,
-        s1: int,
+        pt_seg: wp.array(dtype=int),
+        j0: int,
+        j1: int,
     ) -> bool:
         """Whether (px, py) lies in the Voronoi region of corner p: beyond p's end of every
-        segment of the world that ends at p (t <= 0 where p is its start, t >= 1 where p is
-        its end).  Exactly the complement of those segments' own test 0 < t < 1."""
+        segment that ends at p (t <= 0 where p is its start, t >= 1 where p is its end).
+        Exactly the complement of those segments' own test 0 < t < 1.  The segments are the
+        corner's list ``pt_seg[j0:j1]`` (``warpmill.model.corner_segments``, two for a
+        lifter's corner), not all of the world's: a thread's chain stays short on a GPU."""
         zero = float_t(0.0)
         one = float_t(1.0)
-        tol = float_t(1.0e-8)  # endpoints coincide within 1e-4 of the segment's length
+        tol = float_t(CORNER_TOL)  # endpoints coincide within 1e-4 of the segment's length
         inside = int(1)
-        for j in range(s0, s1):
+        for jj in range(j0, j1):
+            j = pt_seg[jj]
             a = seg_a[j]
             b = seg_b[j]
             ex = b[0] - a[0]
@@ -239,8 +243,6 @@ def make_ball_liner(feat: Features):
         s = zero
         px = zero
         py = zero
-        s0 = int(0)
-        s1 = int(0)
         seg_first = int(0)
         n_seg = int(0)
         pt_first = int(0)
@@ -253,8 +255,6 @@ def make_ball_liner(feat: Features):
                 # ball centre in the liner frame: rotate by -theta
                 px = c * xi[0] + s * xi[1]
                 py = -s * xi[0] + c * xi[1]
-                s0 = model.seg_start[w]
-                s1 = model.seg_start[w + 1]
                 # only the faces and corners listed in the ball centre's sector
                 n_sec = model.sectors
                 sec = w * n_sec + sector_of(px, py, n_sec)
@@ -329,7 +329,8 @@ def make_ball_liner(feat: Features):
                         overlap = ri - dist
                         if overlap > zero and dist > zero:
                             # the segments' loop is run only for a corner the ball overlaps (rare)
-                            if in_corner_region(px, py, p, model.seg_a, model.seg_b, s0, s1):
+                            if in_corner_region(px, py, p, model.seg_a, model.seg_b, model.pt_seg,
+                                                model.pt_seg_start[k], model.pt_seg_start[k + 1]):
                                 n = vec3(c * dx - s * dy, s * dx + c * dy, zero) * (one / dist)
                                 q = vec3(c * p[0] - s * p[1], s * p[0] + c * p[1], xi[2])
                                 elem = FIRST_ELEMENT_ID + n_seg_all + k

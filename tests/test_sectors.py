@@ -50,3 +50,17 @@ def test_every_face_and_corner_within_reach_is_in_the_sector(name, s):
     # and the sectors do prune: a centre tests a few faces, not all
     sizes = np.diff(m.sec_seg_start)
     assert sizes.max() <= max(4, len(seg_a) // 4)
+
+
+@pytest.mark.parametrize("name,s", list(_cases()), ids=[c[0] for c in _cases()])
+def test_each_corner_lists_the_two_faces_that_meet_there(name, s):
+    """The kernel's corner test visits only the corner's own faces (``Model.pt_seg``): for a
+    closed liner, exactly two per convex corner, and each has an end at the corner."""
+    m = build_model(s)
+    assert len(m.pt_seg_start) == len(m.pts) + 1
+    for k in range(len(m.pts)):
+        faces = m.pt_seg[m.pt_seg_start[k]:m.pt_seg_start[k + 1]]
+        assert len(faces) == 2, (k, faces)
+        for j in faces:
+            ends = np.array([m.seg_a[j, :2], m.seg_b[j, :2]])
+            assert np.min(np.linalg.norm(ends - m.pts[k, :2], axis=1)) < 1e-12

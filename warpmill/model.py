@@ -25,6 +25,7 @@ from .fill import place_balls, slice_thickness
 from .geometry import LinerGeometry, build_liner
 from .plan import KERNEL_SHARED, check_batch
 from .scene import Scene
+from .schema import CORNER_TOL
 
 
 @dataclass
@@ -70,6 +71,9 @@ class Model:
     sec_pt_start: np.ndarray
     sec_pt: np.ndarray
     """Convex corners of each sector, likewise."""
+    pt_seg_start: np.ndarray
+    pt_seg: np.ndarray
+    """Segments that end at corner k: pt_seg[pt_seg_start[k] : pt_seg_start[k + 1]] (``corner_segments``)."""
     world_origin: np.ndarray
     """Offset of each world in the hash grid's space [m], shape (w, 3)."""
     grid_dims: tuple
@@ -249,6 +253,25 @@ def liner_sectors(items, reach: float, n: int = LINER_SECTORS):
     return [sorted(x) for x in out]
 
 
+def corner_segments(points, segments, first: int = 0) -> list[list[int]]:
+    """For each corner of a liner, the indices (``first`` + position in ``segments``, ascending)
+    of the segments with an end at it: the faces whose Voronoi regions bound the corner's
+    (``kernels/walls.py`` ``in_corner_region``).  A polygon's corner has two, a polyline's open
+    end one."""
+    out = []
+    for p in points:
+        p = np.asarray(p, dtype=float)[:2]
+        row = []
+        for k, (a, b) in enumerate(segments):
+            a = np.asarray(a, dtype=float)[:2]
+            b = np.asarray(b, dtype=float)[:2]
+            eps2 = CORNER_TOL * float(np.dot(b - a, b - a))
+            if float(np.dot(a - p, a - p)) <= eps2 or float(np.dot(b - p, b - p)) <= eps2:
+                row.append(first + k)
+        out.append(row)
+    return out
+
+
 def _csr(name, per_world):
     """Flatten per-world sector lists into ``name`` (indices) and ``name_start`` (offsets)."""
     rows = [row for world in per_world for row in world]
@@ -341,6 +364,7 @@ def build_model(
     radius, mass, inertia, world, xs = [], [], [], [], []
     seg_a, seg_b, seg_start, pts, pt_start = [], [], [0], [], [0]
     sec_seg, sec_pt = [], []  # per world: a list of LINER_SECTORS index lists
+    pt_seg = []  # per world: a list per corner
     mat = np.zeros((2 * len(scenes), 5))
     shell_r, inner_r, length, scale = [], [], [], []
     reach = 0.0
@@ -387,6 +411,7 @@ def build_model(
         r_world = 0.5 * float(np.max(d))
         sec_seg.append(liner_sectors([(k0 + k, (a, b)) for k, (a, b) in enumerate(g.segments)], r_world))
         sec_pt.append(liner_sectors([(p0 + k, p) for k, p in enumerate(g.points)], r_world))
+        pt_seg.append(corner_segments(g.points, g.segments, k0))
         reach = max(reach, g.outer_radius)
 
     radius = np.concatenate(radius)
@@ -418,6 +443,7 @@ def build_model(
         sectors=LINER_SECTORS,
         **_csr("sec_seg", sec_seg),
         **_csr("sec_pt", sec_pt),
+        **_csr("pt_seg", pt_seg),
         world_origin=origin,
         grid_dims=grid_dims,
         gravity=np.array([0.0, -g0, 0.0]),

@@ -45,6 +45,10 @@ ENDWALL0_ID = 1
 ENDWALL1_ID = 2
 FIRST_ELEMENT_ID = 3
 
+CORNER_TOL = 1.0e-8
+"""A liner segment ends at a corner when the squared distance of its end from the corner is at
+most this fraction of its squared length (the ends coincide within 1e-4 of its length)."""
+
 
 def element_kind(elem):
     """Event kind of a contact with liner element(s) ``elem`` (numpy)."""

@@ -224,4 +224,6 @@ def device_model(T: Types, m, omega, theta0, float_t, vec3, device):
     d.sec_seg = arr(m.sec_seg, wp.int32)
     d.sec_pt_start = arr(m.sec_pt_start, wp.int32)
     d.sec_pt = arr(m.sec_pt, wp.int32)
+    d.pt_seg_start = arr(m.pt_seg_start, wp.int32)
+    d.pt_seg = arr(m.pt_seg, wp.int32)
     return d
