@@ -1,14 +1,14 @@
 """The device's own loop over steps (``Simulation(device_loop=True)``): a graph that repeats
-two steps while no liner slot overflowed, the collision-event buffer has room for two more
-steps, and steps are left.  When a ball has moved past the rebuild trigger, the loop rebuilds
-the Verlet list itself (``rebuild_in_loop``: a conditional branch of the graph, ``Simulation.
-_loop_rebuild``) and goes on; it stops for the host only when the rebuilt rows overflow their
+an iteration of ``loop_steps`` steps (2, 4 or 8) while no liner slot overflowed, the
+collision-event buffer has room for another iteration, and iterations are left.  When a ball
+has moved past the rebuild trigger, the loop rebuilds the Verlet list itself
+(``rebuild_in_loop``: a conditional branch of the graph, ``Simulation._loop_rebuild``) and goes on; it stops for the host only when the rebuilt rows overflow their
 capacity (the host grows them), a slot overflows, the buffer must be drained, or at the end of
 the call.  So a sample interval of the turning mill is one wait, not one per rebuild.
 
 The loop's control words sit behind the flags in the flags array (``warpmill/state.py``):
 ``flags[LOOP_GO]`` the condition (``wp.capture_while`` reads it), ``flags[LOOP_LEFT]`` the
-pairs of steps still to make, ``flags[LOOP_DONE]`` the pairs made, ``flags[LOOP_REBUILD]`` the
+iterations still to make, ``flags[LOOP_DONE]`` the iterations made, ``flags[LOOP_REBUILD]`` the
 condition of the rebuild branch (``wp.capture_if``), ``flags[LOOP_BUILD_MAX]`` the longest row a
 rebuild found, ``flags[LOOP_REBUILDS]`` the rebuilds the loop made.
 """
@@ -35,9 +35,9 @@ thread each, the slices above; ``loop_check`` reads words 0-5), then the loop's 
 
 @functools.cache
 def make_loop_check():
-    """The kernel that ends a loop iteration: count the pair of steps made, and go on only
-    while steps are left and no flag asks the host for work (``ev_limit``: the most events the
-    buffer may hold with room for two more steps).  A rebuild flag asks the host only without
+    """The kernel that ends a loop iteration: count the iteration made, and go on only while
+    iterations are left and no flag asks the host for work (``ev_limit``: the most events the
+    buffer may hold with room for another iteration).  A rebuild flag asks the host only without
     ``rebuild_in_loop``; with it, the loop goes on through its rebuild branch
     (``flags[LOOP_REBUILD]``) unless something else stops it, when the host rebuilds as before."""
 

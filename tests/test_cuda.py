@@ -55,9 +55,10 @@ def test_cuda_row_pass_over_lanes_equals_the_gather(dim):
 
 
 @pytest.mark.parametrize("pair_list", ["full", "lanes"])
-def test_cuda_device_loop_equals_looks_every_two_steps(pair_list):
+def test_cuda_device_loop_equals_looks_every_iteration(pair_list):
     """On the GPU the device loop runs as one graph with a conditional node: the same steps and
-    rebuilds as launches that look at the flags every two steps with its trigger, bit for bit."""
+    rebuilds as launches that look at the flags after every iteration of its loop
+    (``loop_steps`` steps) with its trigger, bit for bit."""
     from helpers import assert_same_run
 
     s = scene("slab", **{"run.device": "cuda:0", "run.events": True})
@@ -170,9 +171,9 @@ def test_cuda_reference_mill_power_matches_cpu():
 
 @pytest.mark.parametrize("dim,loop", [("2d", False), ("3d", False), ("2d", True), ("3d", True)])
 def test_cuda_lazy_rebuild_check_misses_no_contact(dim, loop):
-    """On the GPU the rebuild flag is looked at every K steps (by the host, or every 2 steps by
-    the device loop, which rebuilds itself) with a lowered trigger; at every look the Verlet
-    list must still hold every touching pair."""
+    """On the GPU the rebuild flag is looked at every K steps (by the host, or after every
+    iteration of the device loop, ``loop_steps`` steps, which rebuilds itself) with a lowered
+    trigger; at every look the Verlet list must still hold every touching pair."""
     s = scene(dim, **{"run.device": "cuda:0", "mill.speed_percent_critical": 90.0})
     sim = Simulation(s, device_loop=loop)
     assert sim.device_loop == loop

@@ -9,6 +9,7 @@ import pytest
 
 from helpers import assert_same_run, scene
 from warpmill.engine import Simulation
+from warpmill.flags import LOOP_STEPS, iteration_steps
 
 
 def _oracle_like(sim, b):
@@ -16,13 +17,16 @@ def _oracle_like(sim, b):
     b.check_every, b.trigger = sim.check_every, sim.trigger
 
 
-@pytest.mark.parametrize("dim,pair_list", [("2d", "full"), ("slab", "full"), ("slab", "lanes"), ("2d", "half")])
-def test_device_loop_equals_looks_every_two_steps(dim, pair_list):
+@pytest.mark.parametrize("dim,pair_list,loop_steps", [("2d", "full", 2), ("slab", "full", 8), ("slab", "lanes", 4),
+                                                       ("2d", "half", 8), ("3d", "lanes", None)])
+def test_device_loop_equals_looks_every_iteration(dim, pair_list, loop_steps):
+    """Iterations of 2, 4 or 8 steps (None: the default for the scene's K)."""
     s = scene(dim, **{"run.events": True})
-    a = Simulation(s, threads=1, pair_list=pair_list, device_loop=True)
+    a = Simulation(s, threads=1, pair_list=pair_list, device_loop=True, loop_steps=loop_steps)
     b = Simulation(s, threads=1, pair_list=pair_list, lazy_flags=True, graphs=False, steps_per_launch=1,
                    neighbor="grid")  # the loop's build (the host's default for a small mill tests every pair)
-    assert a.check_every == 2 and a.trigger < 0.5 * a.model.skin
+    assert a.check_every == a.loop_steps == (loop_steps or iteration_steps(b.check_every))
+    assert a.trigger == pytest.approx(0.5 * a.model.skin - a.loop_steps / b.check_every * (0.5 * b.model.skin - b.trigger))
     _oracle_like(a, b)
     for sim in (a, b):
         sim.step(1000)  # settling: the list is rebuilt many times
@@ -30,9 +34,9 @@ def test_device_loop_equals_looks_every_two_steps(dim, pair_list):
         if sim is b:
             _oracle_like(a, b)
         sim.step(600)
-        sim.step(2)
+        sim.step(8)
     assert a.n_rebuilds == b.n_rebuilds > 3
-    assert a.launch_counts["step"] == b.launch_counts["step"] == 1602
+    assert a.launch_counts["step"] == b.launch_counts["step"] == 1608
     if pair_list == "half":  # the half list's pair order is the host's: the loop stops to rebuild
         assert a.loop_rebuilds == 0 and a.loop_stops >= a.n_rebuilds
     else:  # the loop rebuilds itself: it stops once a call (and for a rare drain or growth)
@@ -77,13 +81,23 @@ def test_device_loop_rebuild_grows_rows_and_retires_worlds(pair_list):
 def test_device_loop_makes_the_steps_asked_for():
     """Odd counts end with one plain step; the loop stops where it is told, rebuilds or not."""
     s = scene("2d")
-    sim = Simulation(s, threads=1, device_loop=True)
+    sim = Simulation(s, threads=1, device_loop=True, loop_steps=8)
     ref = Simulation(s, threads=1, pair_list="half", steps_per_launch=1)
-    for n in (1, 2, 7, 30, 3):
+    for n in (1, 2, 7, 30, 3, 5, 4):
         sim.step(n)
         ref.step(n)
-    assert sim.step_index == ref.step_index == 43
+    assert sim.step_index == ref.step_index == 52
     np.testing.assert_allclose(sim.state_numpy()[0], ref.state_numpy()[0], rtol=0, atol=1e-6)
+
+
+def test_loop_steps_are_the_most_the_lazy_interval_allows():
+    """The iteration's travel lowers the trigger no more than the lazy flags' K does."""
+    assert [iteration_steps(k) for k in (1, 2, 3, 4, 7, 8, 13, 64)] == [2, 2, 2, 4, 4, 8, 8, 8]
+    assert LOOP_STEPS == (2, 4, 8)
+    s = scene("2d")
+    for bad in (3, 0, 16, True, "4"):
+        with pytest.raises(ValueError, match=f"loop_steps = {bad!r}: allowed 2, 4, 8"):
+            Simulation(s, threads=1, device_loop=True, loop_steps=bad)
 
 
 def test_device_loop_refuses_two_threads_and_the_pipeline():
@@ -130,12 +144,14 @@ def test_gpu_engine_defaults_from_the_environment(monkeypatch):
 
     monkeypatch.delenv(GPU_ENGINE_ENV, raising=False)
     assert gpu_engine_defaults() == {}
-    monkeypatch.setenv(GPU_ENGINE_ENV, " pair_list=lanes, device_loop=1 ,list_layout=columns")
-    assert gpu_engine_defaults() == {"pair_list": "lanes", "device_loop": True, "list_layout": "columns"}
+    monkeypatch.setenv(GPU_ENGINE_ENV, " pair_list=lanes, device_loop=1 ,list_layout=columns, loop_steps=8")
+    assert gpu_engine_defaults() == {"pair_list": "lanes", "device_loop": True, "list_layout": "columns",
+                                     "loop_steps": 8}
     sim = Simulation(scene("2d"), threads=1)  # the CPU keeps its own defaults
     assert sim.half_list and not sim.device_loop and sim.list_layout == "rows"
     for bad, msg in (("pair_list=half", "pair_list = 'half'; allowed: full, lanes"),
                      ("device_loop=yes", "device_loop = 'yes'; allowed: 0, 1"),
+                     ("loop_steps=3", "loop_steps = '3'; allowed: 2, 4, 8"),
                      ("threads=2", "'threads' is not an engine option")):
         monkeypatch.setenv(GPU_ENGINE_ENV, bad)
         with pytest.raises(ValueError, match=f"WARPMILL_GPU_ENGINE: {msg}"):
@@ -168,3 +184,29 @@ def test_gpu_pair_list_default_by_size():
     assert gpu_pair_list(GPU_LANES_MAX_BALLS, {}) == gpu_pair_list(10**6, {}) == "full"
     assert gpu_pair_list(10, {"pair_list": "full"}) == "full"
     assert gpu_pair_list(10**6, {"pair_list": "lanes"}) == "lanes"
+
+
+@pytest.mark.parametrize("dim,pair_list", [("2d", "half"), ("3d", "full")])
+def test_device_loop_of_eight_steps_keeps_its_margin(dim, pair_list):
+    """An iteration of 8 steps looks at the flags after its last step only: at every look, no
+    ball has moved half the skin since the list was built (the trigger is lowered by the
+    iteration's travel) and the list holds every touching pair (a fast mill)."""
+    from helpers import untracked_touching_pairs
+
+    s = scene(dim, **{"mill.speed_percent_critical": 90.0})
+    sim = Simulation(s, threads=1, pair_list=pair_list, device_loop=True, loop_steps=8)
+    moves = []
+    look = sim._check_flags
+
+    def checked():
+        x = sim.state_numpy()[0]
+        moves.append(np.linalg.norm(x - sim.walls.x_build.numpy(), axis=1).max())
+        assert moves[-1] <= 0.5 * sim.model.skin
+        assert not untracked_touching_pairs(sim).any()
+        look()
+
+    sim._check_flags = checked
+    sim.set_omega(s.omega())
+    for _ in range(20):
+        sim.step(8 * 13)
+    assert sim.n_rebuilds > 3 and max(moves) > sim.trigger  # looks came after balls had crossed the trigger

@@ -31,7 +31,7 @@ from .device import init_warp
 from .event_log import EventLog
 from .threads import Split
 from .model import Model, build_model, neighbor_build, per_world, rows_of_three
-from .flags import DRAIN_EVERY, FlagLooks
+from .flags import DRAIN_EVERY, LOOP_STEPS, FlagLooks
 from .gpu_defaults import GPU_DEFAULTS, gpu_engine_defaults, gpu_pair_list
 from .launches import Launches
 from .rebuild import Rebuilds, make_cell_grid
@@ -87,12 +87,14 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
     each pair listed once, the CPU default; "full": each ball's row holds all its partners,
     gathered in the step; "lanes": full rows split over ``kernels.ball_ball.ROW_LANES`` threads
     each in a row pass before the step, one thread only, the GPU default), ``device_loop`` (one
-    thread: the device repeats pairs of steps, a GPU in one graph with conditional nodes, and
-    rebuilds the list itself (``rebuild_in_loop``: a full list with the hash grid), until a flag
+    thread: the device repeats iterations of a few steps, a GPU in one graph with conditional
+    nodes, and rebuilds the list itself (``rebuild_in_loop``: a full list with the hash grid), until a flag
     asks the host for row or slot growth or a drain, so the host waits once a call instead of
-    every K steps; the trigger is lowered by two steps' travel; the GPU default, unless
+    every K steps; the trigger is lowered by an iteration's travel; the GPU default, unless
     ``graphs``, ``pipeline`` or ``lazy_flags`` is given: options of the host's look every K
-    steps), ``list_layout`` ("rows": the list rows and liner slots stored row by row; "columns":
+    steps), ``loop_steps`` (the device loop's steps an iteration, one of
+    ``warpmill.flags.LOOP_STEPS``; default: the most the lazy flags' K allows), ``list_layout``
+    ("rows": the list rows and liner slots stored row by row; "columns":
     column by column, read coalesced by a GPU).  The GPU's defaults (``warpmill/gpu_defaults.py``, measured)
     of the last three can be set by the environment (``GPU_ENGINE_ENV``).
 
@@ -134,6 +136,7 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         steps_per_launch: int | None = None,
         device_loop: bool | None = None,
         list_layout: str | None = None,
+        loop_steps: int | None = None,
     ):
         init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -155,6 +158,14 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
             device_loop = not (self.device.is_cpu or k_look) and env.get("device_loop", GPU_DEFAULTS["device_loop"])
         if list_layout is None:
             list_layout = env.get("list_layout", GPU_DEFAULTS["list_layout"])
+        if loop_steps is None:
+            loop_steps = env.get("loop_steps")
+        if loop_steps is not None and (isinstance(loop_steps, bool) or loop_steps not in LOOP_STEPS):
+            raise ValueError(f"loop_steps = {loop_steps!r}: allowed {', '.join(map(str, LOOP_STEPS))}")
+        self.loop_steps_asked = loop_steps
+        """The caller's steps a device-loop iteration (None: ``loop_steps`` chooses)."""
+        self.loop_steps = 2
+        """Steps an iteration of the device loop makes (set with the flag-check interval)."""
         if pair_list not in ("half", "full", "lanes"):
             raise ValueError(f"pair_list = {pair_list!r}: allowed 'half', 'full', 'lanes'")
         self.pair_list = pair_list
@@ -293,7 +304,8 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         self.graphs = bool(graphs) and self.threads == 1
         """Steps between flag checks run as one recorded graph (one thread only)."""
         self.device_loop = bool(device_loop)
-        """The device repeats pairs of steps until a flag asks the host for work (``kernels/loop.py``)."""
+        """The device repeats iterations of ``loop_steps`` steps until a flag asks the host for
+        work (``kernels/loop.py``)."""
         self.rebuild_in_loop = self.device_loop and not self.half_list and self.neighbor == "grid"
         """The device loop rebuilds the list itself (``Launches._loop_rebuild``); a half list's
         pair order, or the brute-force build, are the host's."""

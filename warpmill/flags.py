@@ -20,8 +20,18 @@ from warpmill.kernels.loop import EVENT_COUNTS, MOVE_FLAGS, OVERFLOW_FLAGS
 
 from . import streams
 
-LOOP_STEPS = 2
-"""Steps a device loop makes between two of its looks at the flags (``Simulation(device_loop=True)``)."""
+LOOP_STEPS = (2, 4, 8)
+"""Steps a device loop may make between two of its looks at the flags (``Simulation(device_loop=
+True)``): the most of these that the lazy flags' interval K allows (``iteration_steps``), so
+that the look's overhead (a kernel and the graph's conditional nodes) is shared by more steps
+while the lowered trigger keeps at least half the skin's half."""
+
+
+def iteration_steps(k_lazy: int, allowed=LOOP_STEPS) -> int:
+    """Steps an iteration of the device loop makes: the largest of ``allowed`` within the lazy
+    flags' interval ``k_lazy`` (its trigger margin), at least the smallest."""
+    fit = [k for k in allowed if k <= k_lazy]
+    return max(fit) if fit else min(allowed)
 
 
 DRAIN_EVERY = 8
@@ -41,7 +51,8 @@ class FlagLooks:
         is lowered from skin/2 to skin/2 - K v_b dt, with v_b = 1.5 x the fastest physical
         speed in the mill (liner tip speed + free fall across the diameter; the guards
         stop a run at 3x): no ball can cross the remaining margin between two looks.  A
-        device loop looks on the device after every LOOP_STEPS steps (K = LOOP_STEPS)."""
+        device loop looks on the device after every iteration of its loop, K = ``loop_steps``
+        steps (``iteration_steps(K)``, or the caller's)."""
         m = self.model
         k = 1
         if self.lazy_flags or self.device_loop:
@@ -53,9 +64,10 @@ class FlagLooks:
             lag = 2 if self.pipeline else 1
             k = int(max(1, min(64, 0.25 * m.skin / (lag * v_b * self.dt))))
             if self.device_loop:
-                # the device looks after each pair of steps (kernels/loop.py): a ball may make
-                # the second step of the pair after it crossed the trigger
-                k = LOOP_STEPS
+                # the device looks after each iteration of its loop (kernels/loop.py): a ball may
+                # make the iteration's other steps after it crossed the trigger
+                k = self.loop_steps_asked or iteration_steps(k)
+                self.loop_steps = k
             self.trigger = 0.5 * m.skin - lag * k * v_b * self.dt
         else:
             self.trigger = 0.5 * m.skin

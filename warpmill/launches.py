@@ -142,10 +142,11 @@ class Launches:
         return [off, self.pair_order, slot, self.dmodel, s_in, self.lists[lst], self.acc, self.sums]
 
     def _loop_body(self, a, b):
-        """One iteration of the device loop: a step from State ``a`` to ``b`` and one back, then
-        the look at the flags (``kernels/loop.py``)."""
-        self._launch_step(a, b)
-        self._launch_step(b, a)
+        """One iteration of the device loop: ``loop_steps`` steps, from State ``a`` to ``b`` and
+        back in turn, then the look at the flags (``kernels/loop.py``)."""
+        for _ in range(self.loop_steps // 2):
+            self._launch_step(a, b)
+            self._launch_step(b, a)
         ev_limit = self.acc.ev_buf.shape[1] - self.event_log.margin if self.features.events else 2**31 - 1
         wp.launch(make_loop_check(), dim=1, device=self.device,
                   inputs=[self._flags, ev_limit, int(self.rebuild_in_loop)])
@@ -166,21 +167,22 @@ class Launches:
         wp.launch(list_commit, dim=n, device=dev, inputs=[new, cur, self._flags])
         wp.launch(make_rebuild_done(), dim=1, device=dev, inputs=[self._flags, self.nbr_cap])
 
-    def _loop_run(self, pairs: int):
-        """Queue up to ``pairs`` pairs of steps in the device loop, from the current State (it is
-        the current one again after each pair); the pairs made are in ``flags[LOOP_DONE]`` once
-        the host has looked at the flags (``_check_flags``).  A GPU replays the loop as one graph
+    def _loop_run(self, iterations: int):
+        """Queue up to ``iterations`` iterations of the device loop (``loop_steps`` steps each),
+        from the current State (it is the current one again after each); the iterations made
+        are in ``flags[LOOP_DONE]`` once the host has looked at the flags (``_check_flags``).
+        A GPU replays the loop as one graph
         (captured once per State and list, the condition evaluated on the device); the CPU runs
         the same body with the condition read on the host."""
         ctl = self._flags[LOOP_GO:FLAG_WORDS]
-        start = (1, pairs) + (0,) * (LOOP_CONTROL - 2)
+        start = (1, iterations) + (0,) * (LOOP_CONTROL - 2)
         if self.device.is_cpu:
             ctl.numpy()[:] = start
             wp.capture_while(ctl, self._loop_body, a=self.state, b=self.state_next)
             return
         self._loop_host.numpy()[:] = start
         wp.copy(ctl, self._loop_host)
-        key = ("loop", id(self.state), self.nlist)
+        key = ("loop", id(self.state), self.nlist, self.loop_steps)
         g = self._graphs.get(key)
         if g is not None:
             wp.capture_launch(g)
@@ -212,19 +214,20 @@ class Launches:
         return overlap
 
     def _loop_steps(self, n_steps: int, overlap=None):
-        """``step`` with the device loop: pairs of steps on the device, the host's look at the
-        flags (a rebuild, slot growth, a drain) whenever the loop stops; an odd last step (and
-        the first pair, which loads the kernels before a capture) is launched plainly."""
+        """``step`` with the device loop: iterations of ``loop_steps`` steps on the device, the
+        host's look at the flags (a rebuild, slot growth, a drain) whenever the loop stops; the
+        first iteration (which loads the kernels before a capture) and the steps short of a
+        last one are launched plainly, the flags looked at after them."""
         done = 0
         while done < n_steps:
-            pairs = (n_steps - done) // 2
-            looped = bool(pairs and self.launch_counts["step"])
+            iterations = (n_steps - done) // self.loop_steps
+            looped = bool(iterations and self.launch_counts["step"])
             if looped:
-                self._loop_run(pairs)
+                self._loop_run(iterations)
                 overlap = self._overlap_now(overlap)  # while the device loops
                 self._check_flags()  # waits for the loop; its flags copy holds the pairs made
                 ctl = self._flags.numpy() if self.device.is_cpu else self._flags_np
-                k = 2 * int(ctl[LOOP_DONE])
+                k = self.loop_steps * int(ctl[LOOP_DONE])
                 self.graph_steps += k if not self.device.is_cpu else 0
                 self.loop_stops += 1
                 made = int(ctl[LOOP_REBUILDS])
@@ -233,7 +236,7 @@ class Launches:
                 for name in ("grid_points", "hash_grid_build", "build_list_grid", "list_commit"):
                     self.launch_counts[name] += made
             else:
-                k = min(2, n_steps - done)
+                k = min(self.loop_steps, n_steps - done)
                 a, b = self.state, self.state_next
                 for _ in range(k):
                     self._launch_step(a, b)
