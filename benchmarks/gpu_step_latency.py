@@ -18,6 +18,10 @@ launch:
 
 What a step costs beyond ``graph step`` is the loop's; beyond the sum of its kernels, the
 graph's.
+
+``--loop-steps 2 4 8`` instead times a step of the device loop (with its rebuild branch) per
+iteration length ``Simulation(loop_steps=...)``, one simulation each on the same batch, in
+alternating rounds of ``--steps`` steps (best round reported).
 """
 
 import argparse
@@ -95,12 +99,43 @@ def probe(scenes, device, reps, steps):
     return out
 
 
+def loop_steps_us(scenes, device, steps, values, rounds=3):
+    """Microseconds a step of the device loop per ``loop_steps`` value, best of ``rounds``
+    alternating rounds."""
+    import warp as wp
+
+    from warpmill.engine import Simulation
+
+    sims = {}
+    for v in values:
+        sim = Simulation([s.with_overrides([f'run.device="{device}"']) for s in scenes], loop_steps=v)
+        sim.set_omega(np.array([s.omega() for s in sim.scenes]))
+        sim.step(3000)
+        sims[v] = sim
+    best = {v: float("inf") for v in values}
+    for _ in range(rounds):
+        for v, sim in sims.items():
+            wp.synchronize_device(sim.device)
+            t0 = time.perf_counter()
+            sim.step(steps)
+            wp.synchronize_device(sim.device)
+            best[v] = min(best[v], 1e6 * (time.perf_counter() - t0) / steps)
+    out = {"balls": sims[values[0]].n_active}
+    for v, sim in sims.items():
+        out[f"loop_steps {v}"] = best[v]
+        out[f"rebuilds {v}"] = sim.n_rebuilds
+        sim.close()
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--batches", nargs="+", default=["2d:0.01", "2d:0.03", "3d:0.03"])
     ap.add_argument("--reps", type=int, default=400)
     ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--loop-steps", type=int, nargs="+", default=None,
+                    help="time the device loop per iteration length instead (e.g. 2 4 8)")
     a = ap.parse_args(argv)
     from gpu_profile import _batches
     from warpmill.report.study import study_scenes
@@ -110,7 +145,10 @@ def main(argv=None):
         dim, size = spec.split(":")
         scenes = batches[(dim, float(size))]
         for sub in (scenes, scenes[:1]):
-            r = probe(sub, a.device, a.reps, a.steps)
+            if a.loop_steps:
+                r = loop_steps_us(sub, a.device, a.steps, a.loop_steps)
+            else:
+                r = probe(sub, a.device, a.reps, a.steps)
             print(f"{spec} " + ", ".join(f"{k} {v:.1f}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items()),
                   flush=True)
 
