@@ -36,7 +36,13 @@ for 14 000, 2026-12-22), not by the card.  The study cut short (``benchmarks/gpu
 2026-12-22: 12.07 s six side by side, 18.73 s one after another.  Before the device loop
 rebuilt its own list (2026-12-20, the host's turn at every rebuild) it was 28.4 s against
 23.8 s, and the default was 1.  ``WARPMILL_SWEEP_GPU_STREAMS=N`` (or this) sets N
-(tests/test_cuda.py's side-by-side sweep gives the same files as one batch after another)."""
+(tests/test_cuda.py's side-by-side sweep gives the same files as one batch after another).
+The full study six side by side on an H100 (2026-12-22, 9ae2f22; one call of 440 s) had
+ended 132 of its 168 runs: every batch stretched (15 mm 403 s against 148 s alone, 20 mm 394
+against 100, 30 mm 331 against 66, slab 314 against 52, 3d 339 against 70) and the 10 mm
+batch, 277.6 s alone, had not ended; so six side by side gain little or nothing over 712 s
+one after another on the full study, where the cut-short study took 0.64x.  Not yet
+measured otherwise; the default stays until a full study decides it."""
 
 
 def streams_per_gpu() -> int:
