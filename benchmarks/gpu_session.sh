@@ -3,10 +3,12 @@
 #   bash benchmarks/gpu_session.sh PART...
 # PARTs, run in the order given, each under its own time limit [s]:
 #   tests[:S]        the CUDA tests (tests/test_cuda.py, tests/test_cuda_batch_graphs.py)
-#   study[:S]        `warpmill report --run-study --device cuda` (the full study), timed; its
-#                    report packed into $OUT/study_report.tgz (a later call resumes the sweep)
+#   study[:S]        `warpmill report --run-study --device cuda` (the full study), its batches one
+#                    after another (WARPMILL_SWEEP_GPU_STREAMS=1), timed; its report packed into
+#                    $OUT/study_report.tgz (a later call resumes the sweep)
 #   quickstudy[:S]   the same with --quick
 #   sidestudy[:S]    the full study with 6 batches side by side (WARPMILL_SWEEP_GPU_STREAMS=6)
+#   study2[:S]       the full study with 2 batches side by side (WARPMILL_SWEEP_GPU_STREAMS=2)
 #   bench[:S]        `warpmill bench --device cuda:0 --big` (JSON and PNG into $OUT)
 #   batch[:S]        benchmarks/study_batch.py: the study's 2d 30 and 10 mm batches as the sweep runs
 #                    them (0.3 revolutions) against their stepping alone, per sample-lag mode
@@ -36,7 +38,8 @@ for part in "$@"; do
   case $name in
     tests) timeout "$lim" python3 -m pytest -q -p no:cacheprovider "$R/tests/test_cuda.py" \
              "$R/tests/test_cuda_batch_graphs.py" > "$OUT/cuda_tests.log" 2>&1; echo "rc $?"; tail -25 "$OUT/cuda_tests.log" ;;
-    study) study "$lim" "" ;;
+    study) WARPMILL_SWEEP_GPU_STREAMS=1 study "$lim" "" ;;
+    study2) WARPMILL_SWEEP_GPU_STREAMS=2 study "$lim" "" ;;
     quickstudy) study "$lim" "--quick" ;;
     sidestudy) WARPMILL_SWEEP_GPU_STREAMS=6 study "$lim" "" ;;
     batch) timeout "$lim" bash -c "python3 $R/benchmarks/study_batch.py --batch 2d:0.03 && \
