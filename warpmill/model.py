@@ -120,7 +120,11 @@ frequent rebuilds; 0.4 r_min lets a ball move 0.2 r_min between rebuilds.  Measu
 headline slab's settled charge (one thread, 2026-12-22, best of 3 x 1 500 steps in one process,
 turning / just stopped): 0.4 r 193 / 148 ns a ball-step with 3.9 listed pairs a ball and a
 rebuild every ~95 steps; 0.25 r 199 / 154 (3.3 pairs); 0.15 r 200 / 166 (2.9 pairs, a rebuild
-every ~35 steps): the shorter rows do not pay for the rebuilds."""
+every ~35 steps): the shorter rows do not pay for the rebuilds.  On the study's 2d 10 mm batch
+(36 worlds, 14 184 balls, events on, turning, one thread, 2026-12-22, best of 4 x 2 000 steps
+round robin in one process): 0.4 r 110.8 ns a ball-step (1.66 listed pairs a ball, a rebuild
+every ~82 steps), 0.6 r 111.7 (1.89, ~123), 0.8 r 113.7 (2.10, ~163): nor do the longer rows
+pay for fewer rebuilds."""
 
 INERTIA_FACTOR = {2: 0.5, 3: 0.4}
 """k of the moment of inertia I = k m r^2 by dimension: a disc (2D) 1/2, a sphere 2/5."""
