@@ -133,9 +133,15 @@ def make_step_funcs(feat: Features):
         if wp.static(feat.segments):
             if i == 0 or model.ball_world[i - 1] != w:  # the world's first ball: its liner at the next step
                 state_out.liner_cs[w] = liner_rotation(model, w, step_index + 1)
-        acc_out.torque[i] = acc_out.torque[i] + wp.float64(acc.liner_torque) * wp.float64(dt)
-        acc_out.diss_n[i] = acc_out.diss_n[i] + wp.float64(acc.diss_n)
-        acc_out.diss_t[i] = acc_out.diss_t[i] + wp.float64(acc.diss_t)
+        # the float64 sums since the host's last read, each written only when the step adds to it
+        # (adding zero leaves a sum as it is): most balls touch no liner, some touch nothing
+        nil = float_t(0.0)
+        if acc.liner_torque != nil:
+            acc_out.torque[i] = acc_out.torque[i] + wp.float64(acc.liner_torque) * wp.float64(dt)
+        if acc.diss_n != nil:
+            acc_out.diss_n[i] = acc_out.diss_n[i] + wp.float64(acc.diss_n)
+        if acc.diss_t != nil:
+            acc_out.diss_t[i] = acc_out.diss_t[i] + wp.float64(acc.diss_t)
 
         moved = f.min_image(x_new - walls.x_build[i], period)
         if wp.dot(moved, moved) > half_skin * half_skin:
