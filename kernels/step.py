@@ -59,9 +59,8 @@ def make_step_funcs(feat: Features):
         if reach <= float_t(0.0) or rho2 >= reach * reach * float_t(1.0 - 2.0e-6):
             return True
         if wp.static(feat.liner_slots):
-            for k in range(walls.wall_id.shape[1]):
-                if walls.wall_id[i, k] >= 0:
-                    return True
+            if walls.held[i] != 0:
+                return True
         return False
 
     @wp.func

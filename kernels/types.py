@@ -163,6 +163,9 @@ def make_types(feat: Features) -> Types:
         """Open collision event of each slot, (n, slots) (events only)."""
         x_build: wp.array(dtype=vec3)
         """Positions at the last list build [m], (n,): the rebuild test measures moves from them."""
+        held: wp.array(dtype=int)
+        """The slots each ball holds, one bit a slot (bit k: ``wall_id[i, k]`` >= 0), (n,): written
+        by its liner visit, so a ball holding none (most) need not read its slots to know it."""
 
     @wp.struct
     class Accumulators:

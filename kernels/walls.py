@@ -339,10 +339,16 @@ def make_ball_liner(feat: Features):
                 acc, touched = liner_contact(i, elem, q, n, overlap, omega, xi, vi, wi, mi, mat, dt, walls, acc_out,
                                              flag_slot, acc, touched, t_now)
         if wp.static(feat.liner_slots):
-            # contacts that ended this step free their slot; their spring energy is lost
-            for k in range(walls.wall_id.shape[1]):
+            # contacts that ended this step free their slot; their spring energy is lost.  The
+            # slots held before this step are ``held``'s bits, those touched now ``touched``'s
+            held = walls.held[i]
+            ended = held - (held & touched)
+            n_ended = int(0)
+            if ended != 0:
+                n_ended = walls.wall_id.shape[1]
+            for k in range(n_ended):
                 elem = walls.wall_id[i, k]
-                if elem >= 0 and (touched & (1 << k)) == 0:
+                if elem >= 0 and (ended & (1 << k)) != 0:
                     leftover = zero
                     if wp.static(feat.friction):
                         h = walls.wall_hist[i, k]
@@ -354,6 +360,7 @@ def make_ball_liner(feat: Features):
                                                         acc_out.ev_count, flag_slot, ev_f.liner_kind(elem), w, i,
                                                         elem, t_now)
                     walls.wall_id[i, k] = -1
+            walls.held[i] = touched
         return acc
 
     return ball_liner

@@ -227,6 +227,34 @@ def _liner_overlaps(x, theta, radius, geometry, margin, corners):
     return out
 
 
+def test_held_bits_are_the_slots_in_use_and_the_slots_stop_at_their_limit():
+    """``WallContacts.held`` (the bits a ball's liner visit leaves, which spare the other balls
+    reading their slots) is, after every step, exactly the set of slots holding an element,
+    in a turning mill with lifters that grows its slots from one; slots grow up to
+    MAX_LINER_SLOTS and no further, and asking for more is refused by name."""
+    from warpmill import state as st
+
+    s = scene("2d")
+    sim = Simulation(s, threads=1, liner_slots=1)
+    sim.set_omega(s.omega())
+    seen = 0
+    for _ in range(40):
+        sim.step(500)
+        ids = sim.walls.wall_id.numpy()
+        bits = (ids >= 0) * (1 << np.arange(ids.shape[1]))
+        np.testing.assert_array_equal(sim.walls.held.numpy(), bits.sum(axis=1))
+        seen += int((ids >= 0).sum())
+    assert seen > 100 and sim.n_slots > 1  # contacts were held, and the slots grew
+    sim.n_slots = 16
+    sim._grow_slots()
+    assert sim.n_slots == st.MAX_LINER_SLOTS == 31
+    with pytest.raises(RuntimeError, match="more than 31 liner elements"):
+        sim._grow_slots()
+    for bad in (0, 32):
+        with pytest.raises(ValueError, match="liner_slots = .*: allowed 1 to 31"):
+            Simulation(s, liner_slots=bad)
+
+
 def test_liner_slot_overflow_grows_and_keeps_contacts():
     """One liner slot per ball.  The first ball to meet a second liner element while its slot
     holds another (two at once, or handing over from one to the next: a slot is freed at the

@@ -223,8 +223,8 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         """The balls now (``kernels/types.py`` State)."""
         self.state_next = st.new_state(T, v3, x0, v0, w0, m.n_worlds, dev)
         """The State the next step writes (then the two swap)."""
-        if int(liner_slots) < 1:
-            raise ValueError(f"liner_slots = {liner_slots}: must be >= 1")
+        if not 1 <= int(liner_slots) <= st.MAX_LINER_SLOTS:
+            raise ValueError(f"liner_slots = {liner_slots}: allowed 1 to {st.MAX_LINER_SLOTS}")
         self.n_slots = int(liner_slots) if self.features.liner_slots else 1
         ev = self.features.events
         if list_layout not in ("rows", "columns"):

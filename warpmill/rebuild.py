@@ -118,7 +118,10 @@ class Rebuilds:
         self._forget_launches()
 
     def _grow_slots(self):
-        self.n_slots *= 2
+        if self.n_slots >= st.MAX_LINER_SLOTS:
+            raise RuntimeError(f"a ball touches more than {st.MAX_LINER_SLOTS} liner elements at once "
+                               f"(liner slots = {self.n_slots}, the most allowed)")
+        self.n_slots = min(2 * self.n_slots, st.MAX_LINER_SLOTS)
         st.grow_wall_contacts(self.walls, self.n_slots, self.vec3, self.features.events)
         self._size_event_buffer()
         self._forget_launches()

@@ -25,6 +25,10 @@ LINER_SLOTS = 4
 """Initial liner contacts a ball keeps with their histories: rarely more than the shell,
 a lifter face and an end wall at once; a full row grows x2 after the step that overflowed it."""
 
+MAX_LINER_SLOTS = 31
+"""Most liner slots a ball may keep: the kernels hold a ball's slots as the bits of an int32
+(``WallContacts.held``; ``kernels/walls.py``'s touched slots)."""
+
 
 def _table(data: np.ndarray, dtype, device, columns: bool) -> wp.array:
     """A per-ball table (n rows of slots: list partners, springs, events, liner slots) from
@@ -99,11 +103,13 @@ def new_wall_contacts(T: Types, vec3, n: int, slots: int, events: bool, device, 
     walls.wall_hist = _table(np.zeros((n, slots, 3), _np_float(vec3)), vec3, device, columns)
     walls.events = _closed_events((n, slots) if events else (1, 1), device, columns and events)
     walls.x_build = wp.zeros(n, dtype=vec3, device=device)
+    walls.held = wp.zeros(n, dtype=wp.int32, device=device)
     return walls
 
 
 def grow_wall_contacts(walls, slots: int, vec3, events: bool):
-    """Slots widened to ``slots``, elements, springs and open events kept."""
+    """Slots widened to ``slots``, elements, springs and open events kept (the new slots free, so
+    ``held`` stays right)."""
     walls.wall_id = _padded(walls.wall_id, slots, -1, wp.int32)
     walls.wall_hist = _padded(walls.wall_hist, slots, 0.0, vec3)
     if events:
