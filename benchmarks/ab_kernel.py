@@ -44,13 +44,14 @@ if sys.argv[4] == "frozen":  # the step's kernels on one frozen state (Simulatio
     for _ in range(int(sys.argv[3])):
         t = sim.kernel_times(repeats=n)
         best = min(best, t.get("pairs", 0.0) + t.get("rows", 0.0) + t["step"])
-    print(json.dumps({"ns_per_ball_step": 1e9 * best / sim.model.n_balls, "rebuilds": 0}))
+    print(json.dumps({"ns_per_ball_step": 1e9 * best / sim.model.n_balls, "rebuilds": 0, "package": b.__file__}))
     sys.exit(0)
 for _ in range(int(sys.argv[3])):  # the fastest of many short windows: bursts of a busy host fall out
     t0 = time.perf_counter()
     sim.step(n)
     best = min(best, time.perf_counter() - t0)
-print(json.dumps({"ns_per_ball_step": 1e9 * best / (n * sim.model.n_balls), "rebuilds": sim.n_rebuilds}))
+print(json.dumps({"ns_per_ball_step": 1e9 * best / (n * sim.model.n_balls), "rebuilds": sim.n_rebuilds,
+                  "package": b.__file__}))
 """
 
 
@@ -73,10 +74,17 @@ def package_of(rev: str, into: Path) -> Path:
 
 
 def time_once(site: Path, case: str, steps: int, repeats: int, mode: str = "steps") -> dict:
+    """One timing in a fresh process that imports the package at ``site``.  It runs in ``site``:
+    ``python -c`` puts its working directory first on ``sys.path``, so run from the checkout it
+    would import the checkout's warpmill, not the revision's (both sides the same code); the
+    child's warpmill is checked to be the revision's."""
     env = dict(os.environ, PYTHONPATH=str(site))
-    r = subprocess.run([sys.executable, "-c", TIMER, case, str(steps), str(repeats), mode], env=env,
+    r = subprocess.run([sys.executable, "-c", TIMER, case, str(steps), str(repeats), mode], env=env, cwd=str(site),
                        capture_output=True, text=True, check=True)
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    if not Path(out["package"]).resolve().is_relative_to(site.resolve()):
+        raise RuntimeError(f"the timing imported warpmill from {out['package']}, not from {site}")
+    return out
 
 
 def main(argv=None):
