@@ -2,9 +2,9 @@
 an iteration of ``loop_steps`` steps (2, 4 or 8) while no liner slot overflowed, the
 collision-event buffer has room for another iteration, and iterations are left.  When a ball
 has moved past the rebuild trigger, the loop rebuilds the Verlet list itself
-(``rebuild_in_loop``: a conditional branch of the graph, ``Simulation._loop_rebuild``) and goes on; it stops for the host only when the rebuilt rows overflow their
-capacity (the host grows them), a slot overflows, the buffer must be drained, or at the end of
-the call.  So a sample interval of the turning mill is one wait, not one per rebuild.
+(``rebuild_in_loop``: a conditional branch of the graph, ``Simulation._loop_rebuild``) and goes
+on; it stops for the host only when the rebuilt rows overflow their capacity (the host grows
+them), a slot overflows, the buffer must be drained, or at the end of the call.  So a sample interval of the turning mill is one wait, not one per rebuild.
 
 The loop's control words sit behind the flags in the flags array (``warpmill/state.py``):
 ``flags[LOOP_GO]`` the condition (``wp.capture_while`` reads it), ``flags[LOOP_LEFT]`` the

@@ -343,23 +343,21 @@ def make_ball_liner(feat: Features):
             # slots held before this step are ``held``'s bits, those touched now ``touched``'s
             held = walls.held[i]
             ended = held - (held & touched)
-            n_ended = int(0)
             if ended != 0:
-                n_ended = walls.wall_id.shape[1]
-            for k in range(n_ended):
-                elem = walls.wall_id[i, k]
-                if elem >= 0 and (ended & (1 << k)) != 0:
-                    leftover = zero
-                    if wp.static(feat.friction):
-                        h = walls.wall_hist[i, k]
-                        leftover = float_t(0.5) * mat.k_s * wp.dot(h, h)
-                        acc.diss_t = acc.diss_t + leftover
-                        walls.wall_hist[i, k] = vec3(zero, zero, zero)
-                    if wp.static(feat.events):
-                        walls.events[i, k] = ev_f.close(walls.events[i, k], wp.float64(leftover), acc_out.ev_buf,
-                                                        acc_out.ev_count, flag_slot, ev_f.liner_kind(elem), w, i,
-                                                        elem, t_now)
-                    walls.wall_id[i, k] = -1
+                for k in range(walls.wall_id.shape[1]):
+                    elem = walls.wall_id[i, k]
+                    if elem >= 0 and (ended & (1 << k)) != 0:
+                        leftover = zero
+                        if wp.static(feat.friction):
+                            h = walls.wall_hist[i, k]
+                            leftover = float_t(0.5) * mat.k_s * wp.dot(h, h)
+                            acc.diss_t = acc.diss_t + leftover
+                            walls.wall_hist[i, k] = vec3(zero, zero, zero)
+                        if wp.static(feat.events):
+                            walls.events[i, k] = ev_f.close(walls.events[i, k], wp.float64(leftover),
+                                                            acc_out.ev_buf, acc_out.ev_count, flag_slot,
+                                                            ev_f.liner_kind(elem), w, i, elem, t_now)
+                        walls.wall_id[i, k] = -1
             walls.held[i] = touched
         return acc
 

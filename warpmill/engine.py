@@ -88,8 +88,8 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
     gathered in the step; "lanes": full rows split over ``kernels.ball_ball.ROW_LANES`` threads
     each in a row pass before the step, one thread only, the GPU default), ``device_loop`` (one
     thread: the device repeats iterations of a few steps, a GPU in one graph with conditional
-    nodes, and rebuilds the list itself (``rebuild_in_loop``: a full list with the hash grid), until a flag
-    asks the host for row or slot growth or a drain, so the host waits once a call instead of
+    nodes, and rebuilds the list itself (``rebuild_in_loop``: a full list with the hash grid),
+    until a flag asks the host for row or slot growth or a drain, so the host waits once a call instead of
     every K steps; the trigger is lowered by an iteration's travel; the GPU default, unless
     ``graphs``, ``pipeline`` or ``lazy_flags`` is given: options of the host's look every K
     steps), ``loop_steps`` (the device loop's steps an iteration, one of

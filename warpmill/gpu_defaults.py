@@ -13,6 +13,8 @@ without a code change: comma-separated ``pair_list=full|lanes``, ``device_loop=0
 when the caller passes None; the CPU ignores it)."""
 GPU_ENGINE_CHOICES = {"pair_list": ("full", "lanes"), "device_loop": ("0", "1"), "list_layout": ("rows", "columns"),
                       "loop_steps": ("2", "4", "8")}
+_PARSE = {"device_loop": lambda v: v == "1", "loop_steps": int}
+"""How a value of ``GPU_ENGINE_ENV`` becomes the keyword's (the others stay strings)."""
 GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows"}
 """The GPU's engine defaults, from ``benchmarks/gpu_lanes.py`` on an H200 (2026-12-20,
 ``benchmarks/results_h200_gpu_lanes_2026-12-20.log``; the study's 2d 10 and 30 mm batches, 36 worlds):
@@ -48,5 +50,5 @@ def gpu_engine_defaults() -> dict:
                              f"{', '.join(GPU_ENGINE_CHOICES)}")
         if val not in GPU_ENGINE_CHOICES[key]:
             raise ValueError(f"{GPU_ENGINE_ENV}: {key} = {val!r}; allowed: {', '.join(GPU_ENGINE_CHOICES[key])}")
-        out[key] = val == "1" if key == "device_loop" else int(val) if key == "loop_steps" else val
+        out[key] = _PARSE.get(key, str)(val)
     return out

@@ -171,9 +171,9 @@ class Launches:
         """Queue up to ``iterations`` iterations of the device loop (``loop_steps`` steps each),
         from the current State (it is the current one again after each); the iterations made
         are in ``flags[LOOP_DONE]`` once the host has looked at the flags (``_check_flags``).
-        A GPU replays the loop as one graph
-        (captured once per State and list, the condition evaluated on the device); the CPU runs
-        the same body with the condition read on the host."""
+        A GPU replays the loop as one graph (captured once per State, list and iteration
+        length, the condition evaluated on the device); the CPU runs the same body with the
+        condition read on the host."""
         ctl = self._flags[LOOP_GO:FLAG_WORDS]
         start = (1, iterations) + (0,) * (LOOP_CONTROL - 2)
         if self.device.is_cpu:
