@@ -5,7 +5,8 @@
 #   tests[:S]        the CUDA tests (tests/test_cuda.py, tests/test_cuda_batch_graphs.py)
 #   study[:S]        `warpmill report --run-study --device cuda` (the full study), its batches one
 #                    after another (WARPMILL_SWEEP_GPU_STREAMS=1), timed; its report packed into
-#                    $OUT/study_report.tgz (a later call resumes the sweep)
+#                    $OUT/NAME_report.tgz; each study part has its own sweep folder, /tmp/NAME,
+#                    which a later call on the same warm machine resumes
 #   quickstudy[:S]   the same with --quick
 #   sidestudy[:S]    the full study with 6 batches side by side (WARPMILL_SWEEP_GPU_STREAMS=6)
 #   study2[:S]       the full study with 2 batches side by side (WARPMILL_SWEEP_GPU_STREAMS=2)
@@ -20,17 +21,17 @@ R=$PWD
 cd /tmp/site
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
 wm() { python3 -c "import sys; from warpmill.cli import main; sys.exit(main(sys.argv[1:]))" "$@"; }
-study() {  # $1: limit, $2: extra flag
-  mkdir -p /tmp/study
+study() {  # $1: limit, $2: extra flag, $3: name (its sweep folder /tmp/$3: a later call resumes it)
+  local d=/tmp/$3; mkdir -p "$d"
   local t0; t0=$(date +%s.%N)
   timeout "$1" python3 -c "import sys; from warpmill.cli import main; sys.exit(main(sys.argv[1:]))" \
-    report --run-study $2 --device cuda /tmp/study/sweep -o /tmp/study/report > "$OUT/study.log" 2>&1
+    report --run-study $2 --device cuda "$d/sweep" -o "$d/report" > "$OUT/$3.log" 2>&1
   local rc=$?
-  python3 -c "import sys; print(f'study wall {float(sys.argv[2]) - float(sys.argv[1]):.1f} s, rc {sys.argv[3]}')" \
-    "$t0" "$(date +%s.%N)" "$rc" | tee -a "$OUT/study.log"
-  tail -c 3000 "$OUT/study.log"
-  cp /tmp/study/sweep/index.csv "$OUT/" 2>/dev/null
-  tar czf "$OUT/study_report.tgz" -C /tmp/study report 2>/dev/null
+  python3 -c "import sys; print(f'$3 wall {float(sys.argv[2]) - float(sys.argv[1]):.1f} s, rc {sys.argv[3]}')" \
+    "$t0" "$(date +%s.%N)" "$rc" | tee -a "$OUT/$3.log"
+  tail -c 3000 "$OUT/$3.log"
+  cp "$d/sweep/index.csv" "$OUT/$3_index.csv" 2>/dev/null
+  tar czf "$OUT/$3_report.tgz" -C "$d" report 2>/dev/null
 }
 for part in "$@"; do
   name=${part%%:*}; lim=${part#*:}; [ "$lim" = "$part" ] && lim=600
@@ -38,10 +39,10 @@ for part in "$@"; do
   case $name in
     tests) timeout "$lim" python3 -m pytest -q -p no:cacheprovider "$R/tests/test_cuda.py" \
              "$R/tests/test_cuda_batch_graphs.py" > "$OUT/cuda_tests.log" 2>&1; echo "rc $?"; tail -25 "$OUT/cuda_tests.log" ;;
-    study) WARPMILL_SWEEP_GPU_STREAMS=1 study "$lim" "" ;;
-    study2) WARPMILL_SWEEP_GPU_STREAMS=2 study "$lim" "" ;;
-    quickstudy) study "$lim" "--quick" ;;
-    sidestudy) WARPMILL_SWEEP_GPU_STREAMS=6 study "$lim" "" ;;
+    study) WARPMILL_SWEEP_GPU_STREAMS=1 study "$lim" "" study ;;
+    study2) WARPMILL_SWEEP_GPU_STREAMS=2 study "$lim" "" study2 ;;
+    quickstudy) study "$lim" "--quick" quickstudy ;;
+    sidestudy) WARPMILL_SWEEP_GPU_STREAMS=6 study "$lim" "" sidestudy ;;
     batch) timeout "$lim" bash -c "python3 $R/benchmarks/study_batch.py --batch 2d:0.03 && \
              python3 $R/benchmarks/study_batch.py --batch 2d:0.01 --revolutions 0.1" > "$OUT/batch.log" 2>&1
            echo "rc $?"; grep -v "^Warp\|^Module" "$OUT/batch.log" | tail -12 ;;

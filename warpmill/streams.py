@@ -3,9 +3,10 @@ host thread (``StreamShare``).
 
 A study batch on a GPU is bound by the latency of one step (a few thousand balls do not
 fill the card), so batches run one after the other leave most of it idle; run side by side
-on their own streams, their kernels can overlap on the card.  Measured on an H200
-(2026-12-22), six side by side took 0.64x the time of one after another (the short study
-12.07 s against 18.73 s), so a sweep runs up to six (``sweep.execute.STREAMS_PER_GPU``).
+on their own streams, their kernels can overlap on the card.  On the full reference study
+on one H100 (2026-12-22), two side by side took 515 s of sweep against about 617 s one
+after another, so a sweep runs up to two (``sweep.execute.STREAMS_PER_GPU``, which has the
+numbers).
 
 Warp keeps one *current* stream per device, not per thread, and its launches, copies,
 fills, allocations and hash-grid builds all go to it.  So the member threads of a share

@@ -27,22 +27,26 @@ BATCHES_PER_WORKER = 3
 ball-steps, so the workers end close together (the batches go out largest first)."""
 
 
-STREAMS_PER_GPU = 6
+STREAMS_PER_GPU = 2
 """A CUDA sweep on one GPU runs up to this many batches side by side, each on its own
-stream (``warpmill.streams``); the reference study has six batches.  A study batch is bound
-by the latency of a step (36 us a step of its slowest world on an H100 for 1 600 balls as
-for 14 000, 2026-12-22), not by the card.  The study cut short (``benchmarks/gpu_profile.py
---side``: 0.02 s of settling, 0.05 revolutions, 168 runs in six batches), on an H200 on
-2026-12-22: 12.07 s six side by side, 18.73 s one after another.  Before the device loop
-rebuilt its own list (2026-12-20, the host's turn at every rebuild) it was 28.4 s against
-23.8 s, and the default was 1.  ``WARPMILL_SWEEP_GPU_STREAMS=N`` (or this) sets N
-(tests/test_cuda.py's side-by-side sweep gives the same files as one batch after another).
-The full study six side by side on an H100 (2026-12-22, 9ae2f22; one call of 440 s) had
-ended 132 of its 168 runs: every batch stretched (15 mm 403 s against 148 s alone, 20 mm 394
-against 100, 30 mm 331 against 66, slab 314 against 52, 3d 339 against 70) and the 10 mm
-batch, 277.6 s alone, had not ended; so six side by side gain little or nothing over 712 s
-one after another on the full study, where the cut-short study took 0.64x.  Not yet
-measured otherwise; the default stays until a full study decides it."""
+stream (``warpmill.streams``); ``WARPMILL_SWEEP_GPU_STREAMS=N`` (or this) sets N.  A study
+batch is bound by the latency of a step (16-26 us a step of its slowest world on an H100,
+whether it holds 1 600 balls or 14 000), not by the card, so a second batch beside it fills
+some of the idle card.  Measured on the full reference study (168 runs in six batches,
+``warpmill report --run-study --device cuda``) on one H100 on 2026-12-22 at c223520:
+
+- one after another, Warp's kernel cache cold: batches 238.5 + 119.2 + 78.6 + 52.0 + 48.0 +
+  56.7 s (2d 10/15/20/30 mm, slab, 3d), about 600 s of sweep and 620 s in all (the call was
+  cut at 585 s in the 3d batch; resumed, that batch took 56.7 s);
+- two side by side, the kernel cache warm from those calls: 515 s of sweep, 536.6 s in all
+  (each batch stretched 1.4-1.9x: 10 mm 335.8 s, 15 mm 242.0, 20 mm 152.7, 30 mm 96.4, slab
+  88.4, 3d 76.7); the same powers, bit for bit, as one after another;
+- six side by side (the earlier default; 9ae2f22, the same day): after 440 s only 132 runs
+  had ended, every batch stretched 2.7-6x, the 10 mm batch not ended.
+
+The study cut short (``benchmarks/gpu_profile.py --side``) favours six (12.07 s against
+18.73 s one after another, H200), but its batches are too short for the 10 mm batch's long
+tail to count; the full study decides.  Three side by side are not measured."""
 
 
 def streams_per_gpu() -> int:
