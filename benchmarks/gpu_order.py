@@ -114,8 +114,9 @@ def main(argv=None):
             ch = permuted(charge, order_of(charge, how, cell))
             r = time_case(scenes, ch, a.device, steps=a.steps, engine=engine)
             k = frozen_kernels(scenes, ch, a.device) if not engine else {}
-            floor = f", x{1e9 * r['us_per_step'] * 1e-6 / r['balls'] / (r['traffic_bytes_per_ball_step'] / bw):.1f} " \
-                    f"the floor" if bw else ""
+            # the memory floor: the bytes a ball-step moves (``Simulation.step_traffic_bytes``) over the bandwidth
+            floor = (f", {r['traffic_bytes_per_ball_step']:.0f} B a ball-step, x"
+                     f"{r['ns_per_ball_step'] / (1e9 * r['traffic_bytes_per_ball_step'] / bw):.2f} the floor") if bw else ""
             print(f"  {how:10s} {r['engine']['pair_list']:5s}: {r['us_per_step']:8.1f} us/step, "
                   f"{r['particle_steps_per_s']:.3e} particle-steps/s, {r['rebuilds']} rebuilds "
                   f"({r['phases_us_per_step']['neighbor_build']:.1f} us/step){floor}"

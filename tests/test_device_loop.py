@@ -176,14 +176,16 @@ def test_one_thread_options_take_one_thread_when_the_threads_are_auto():
 
 
 def test_gpu_pair_list_default_by_size():
-    """A GPU lists pairs by lanes below GPU_LANES_MAX_BALLS balls and in full rows at or above
-    it; the environment's choice wins on both sides."""
+    """A GPU lists the pairs of a 2D batch by lanes below GPU_LANES_MAX_BALLS balls and in full
+    rows at or above it, a slab's or 3D mill's by lanes at any size; the environment's choice
+    wins on both sides."""
     from warpmill.gpu_defaults import GPU_LANES_MAX_BALLS, gpu_pair_list
 
-    assert gpu_pair_list(1, {}) == gpu_pair_list(GPU_LANES_MAX_BALLS - 1, {}) == "lanes"
-    assert gpu_pair_list(GPU_LANES_MAX_BALLS, {}) == gpu_pair_list(10**6, {}) == "full"
-    assert gpu_pair_list(10, {"pair_list": "full"}) == "full"
-    assert gpu_pair_list(10**6, {"pair_list": "lanes"}) == "lanes"
+    assert gpu_pair_list(1, {}, 2) == gpu_pair_list(GPU_LANES_MAX_BALLS - 1, {}, 2) == "lanes"
+    assert gpu_pair_list(GPU_LANES_MAX_BALLS, {}, 2) == gpu_pair_list(10**6, {}, 2) == "full"
+    assert gpu_pair_list(1, {}, 3) == gpu_pair_list(GPU_LANES_MAX_BALLS, {}, 3) == gpu_pair_list(10**6, {}, 3) == "lanes"
+    assert gpu_pair_list(10, {"pair_list": "full"}, 3) == "full"
+    assert gpu_pair_list(10**6, {"pair_list": "lanes"}, 2) == "lanes"
 
 
 @pytest.mark.parametrize("dim,pair_list", [("2d", "half"), ("3d", "full")])

@@ -151,7 +151,8 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         self.device = wp.get_device(device or self.scenes[0].run.device)
         env = {} if self.device.is_cpu else gpu_engine_defaults()
         if pair_list is None:
-            pair_list = "half" if self.device.is_cpu else gpu_pair_list(m.n_balls, env)
+            pair_list = "half" if self.device.is_cpu else gpu_pair_list(
+                m.n_balls, env, 2 if self.scenes[0].domain.dimension == "2d" else 3)
         if device_loop is None:
             # the GPU's default, unless the caller chose an option of the host's look every K steps
             k_look = graphs is not None or pipeline is not None or lazy_flags is not None

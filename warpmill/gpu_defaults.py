@@ -23,18 +23,25 @@ against 19.0-19.2 and 28.9-29.2 for the full list with the host's look every K s
 columns gained nothing (15.1-15.5, 20.7-20.9).  The full study ran on them
 (``docs/results/study/gpu_h200_2026-12-20``).  Lanes only below ``GPU_LANES_MAX_BALLS``."""
 GPU_LANES_MAX_BALLS = 50_000
-"""A GPU lists pairs by lanes (``pair_list="lanes"``) below this many balls and in full rows at
-or above it (``gpu_pair_list``).  Lanes shorten a thread's chain of loads, which bounds a step of
-a few thousand balls (its latency, the study's batches: measured faster); they add the lanes'
-sums to a step's memory traffic, which bounds a step of 1e5-1e6 balls (``bench --big`` measured
-the full rows: 1.20e9 and 1.56e9 particle-steps/s on an H200, lanes not yet)."""
+"""A GPU lists the pairs of a 2D batch by lanes (``pair_list="lanes"``) below this many balls and
+in full rows at or above it; slabs and 3D mills by lanes at any size (``gpu_pair_list``).  Lanes
+shorten a thread's chain of loads, which bounds a step of a few thousand balls (the study's
+batches: measured faster, above) and the long rows of a 3D bed; they add the lanes' sums to a
+step's memory traffic, which a 2D row, short (a disc touches at most 6), does not repay at 1e6
+balls.  On one H100 (2026-12-22, ``benchmarks/gpu_order.py``, the same state for both, a charge
+0.3 s settled and turning, ``benchmarks/results_h100_gpu_order_2026-12-22.log``): a 3D mill of
+998 844 balls of 10 mm 660.8 / 660.1 us a step with lanes against 771.7 / 770.7 in full rows
+(alternating); 2 560 2D mills of 394 balls (1 008 640) 510.7 with lanes against 486.9 in full."""
 
 
-def gpu_pair_list(n_balls: int, env: dict) -> str:
-    """The GPU's default pair list for a batch of ``n_balls`` balls (``GPU_ENGINE_ENV`` first)."""
+def gpu_pair_list(n_balls: int, env: dict, dim: int = 3) -> str:
+    """The GPU's default pair list for a batch of ``n_balls`` balls of dimension ``dim`` (2 for
+    a 2D scene, 3 for a slab or 3D mill; ``GPU_ENGINE_ENV`` first)."""
     if "pair_list" in env:
         return env["pair_list"]
-    return GPU_DEFAULTS["pair_list"] if n_balls < GPU_LANES_MAX_BALLS else "full"
+    if dim == 2 and n_balls >= GPU_LANES_MAX_BALLS:
+        return "full"
+    return GPU_DEFAULTS["pair_list"]
 
 
 def gpu_engine_defaults() -> dict:
