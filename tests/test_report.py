@@ -206,7 +206,10 @@ def test_study_grid():
     full = study_scenes()
     assert len(full) == 12 * 3 * 4 + 2 * 12
     two = [s for s in full if s.domain.dimension == "2d"]
-    assert all(s.run.events for s in two) and not any(s.run.events for s in full if s not in two)
+    # events where Figure 7 draws spectra (20 and 30 mm, 2d), nowhere else
+    assert {s.media.diameter for s in two if s.run.events} == {0.02, 0.03}
+    assert all(s.run.events == (s.media.diameter in (0.02, 0.03)) for s in two)
+    assert not any(s.run.events for s in full if s not in two)
     speeds = {round(s.percent_critical(), 6) for s in two}
     assert {65.0, 70.0, 75.0} <= speeds and min(speeds) == 10 and max(speeds) == 100
     assert {s.liner.profile for s in two} == {"45", "75", "90"}

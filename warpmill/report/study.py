@@ -4,8 +4,10 @@ Full study (``study_scenes()``), on the reference mill (0.4 m, 12 lifters, J = 3
 materials, settle 0.5 s, 5 revolutions, steady state revolutions 3-5):
 
 * 2d: speed 10-100 % of critical in steps of 10, plus 65 and 75 % (Table 3 and Table 2 speeds)
-  x lifters 45/75/90 x balls 10/15/20/30 mm, with collision events (``run.events = true``) for
-  the impact spectra;
+  x lifters 45/75/90 x balls 10/15/20/30 mm; the sizes whose impact spectra Figure 7 draws
+  (``sections.FIG7_SIZES``, 20 and 30 mm) with collision events (``run.events = true``), the
+  others without (SPEC: no event logging unless spectra are asked for; the events cost a
+  2d 10 mm batch about 9 % of its time, ``EVENT_SIZES``);
 * slab and 3d: the same speeds for 45° lifters and 30 mm balls (the 2d curve is in the grid
   above), for the comparison of dimensions.
 
@@ -21,6 +23,14 @@ import os
 import time
 
 from ..scene import Scene, default_scene
+from .sections import FIG7_SIZES
+
+EVENT_SIZES = tuple(round(mm / 1000.0, 6) for mm in FIG7_SIZES)
+"""Ball diameters [m] of the 2d runs that log collision events: those of Figure 7's spectra.
+On the 2-core VM (2026-12-22) six 2d 10 mm worlds (10 and 50 % critical, three lifters, the
+study's settling and 0.05 revolutions, through the sweep's ``run_batch``, one thread, four
+alternating rounds) took 40.6-41.7 s with events and 37.2-37.4 s without, with the same
+powers."""
 
 FULL_SPEEDS = (10, 20, 30, 40, 50, 60, 65, 70, 75, 80, 90, 100)
 FULL_SIZES = (0.01, 0.015, 0.02, 0.03)
@@ -47,9 +57,13 @@ def study_scenes(quick: bool = False, base: Scene | None = None, seeds: int | No
         base = base.with_overrides(list(QUICK_SETTINGS))
     speeds, sizes = (QUICK_SPEEDS, QUICK_SIZES) if quick else (FULL_SPEEDS, FULL_SIZES)
     dim_speeds = QUICK_DIM_SPEEDS if quick else FULL_SPEEDS
-    scenes = expand_grid(base.with_overrides(['domain.dimension="2d"', "run.events=true"]),
-                         {"mill.speed_percent_critical": list(speeds), "liner.profile": list(LIFTERS),
-                          "media.diameter": list(sizes)}, seeds)
+    scenes = []
+    for events, group in ((True, [d for d in sizes if round(d, 6) in EVENT_SIZES]),
+                          (False, [d for d in sizes if round(d, 6) not in EVENT_SIZES])):
+        if group:
+            scenes += expand_grid(base.with_overrides(['domain.dimension="2d"', f"run.events={str(events).lower()}"]),
+                                  {"mill.speed_percent_critical": list(speeds), "liner.profile": list(LIFTERS),
+                                   "media.diameter": group}, seeds)
     scenes += expand_grid(base.with_overrides(['liner.profile="45"', "media.diameter=0.03", "run.events=false"]),
                           {"domain.dimension": ["slab", "3d"], "mill.speed_percent_critical": list(dim_speeds)},
                           seeds)
