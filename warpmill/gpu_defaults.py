@@ -21,7 +21,7 @@ GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows"
 the list split over lanes with the device's own loop took 14.8-15.0 and 19.6-20.4 us a step
 against 19.0-19.2 and 28.9-29.2 for the full list with the host's look every K steps; rows by
 columns gained nothing (15.1-15.5, 20.7-20.9).  The full study ran on them
-(``docs/results/study/gpu_h200_2026-12-20``).  Lanes only below ``GPU_LANES_MAX_BALLS``."""
+(``docs/results/study/gpu_h200_2026-12-20``).  In 2D, lanes only below ``GPU_LANES_MAX_BALLS``."""
 GPU_LANES_MAX_BALLS = 50_000
 """A GPU lists the pairs of a 2D batch by lanes (``pair_list="lanes"``) below this many balls and
 in full rows at or above it; slabs and 3D mills by lanes at any size (``gpu_pair_list``).  Lanes
