@@ -6,8 +6,9 @@
 #   WARP_VERSION=1.20.1 bash benchmarks/gpu_carry.sh     # here; prints the number of parts N
 #   device calls 1..N-1 (carry [".gpuK"]):  mkdir -p /tmp/keep && cp .gpuK/part-* /tmp/keep/
 #   device call N (carry [".gpuN"], within the machine's warm window):
-#       bash benchmarks/gpu_session.sh tests:150 study2:590     (or study:585, bench:500, quickstudy:300;
-#       a study part cut by its limit resumes in the next call on the same warm machine)
+#       bash benchmarks/gpu_session.sh study2:590    (the full study; then, in the next call on the
+#       same warm machine, tests:150; or study:585, bench:500, quickstudy:300; a call runs at most
+#       600 s, and a study part cut by its limit resumes in the next call on that machine)
 # gpu_session.sh sources benchmarks/gpu_setup.sh, which unpacks the parts and puts this
 # checkout's warpmill on PYTHONPATH.
 set -euo pipefail
