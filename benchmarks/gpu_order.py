@@ -14,8 +14,8 @@ included) with the balls of each world stored in three orders:
 - ``by cell``: sorted by cell of the neighbour grid (cells of one diameter, rows along x),
   as LAMMPS and LIGGGHTS sort their atoms.
 
-and for the ``as settled`` order also with the other GPU pair list (``lanes`` against
-``full``).  Per variant: microseconds a step, particle-steps per second, the step kernel and
+and for the ``as settled`` order also with the pair list the engine does not choose there
+(``lanes`` against ``full``).  Per variant: microseconds a step, particle-steps per second, the step kernel and
 row pass alone on the frozen state (``Simulation.kernel_times``) and one rebuild.  The
 sweep's and bench's default is the order as settled; if ``shuffled`` is much slower, a
 long run loses speed as its charge mixes and the engine should sort its balls.
@@ -73,6 +73,17 @@ def permuted(charge, perm):
             "counts": charge["counts"]}
 
 
+def other_pair_list(device, scenes, n_balls):
+    """The pair list the engine would not choose here: the GPU's other one
+    (``warpmill.gpu_defaults.gpu_pair_list``), or the full list beside the CPU's half list."""
+    from warpmill.gpu_defaults import gpu_pair_list
+
+    if device == "cpu":
+        return "full"
+    chosen = gpu_pair_list(n_balls, {}, 2 if scenes[0].domain.dimension == "2d" else 3)
+    return "full" if chosen == "lanes" else "lanes"
+
+
 def frozen_kernels(scenes, charge, device):
     """Step kernel, row pass and one rebuild [us] on the charge's state, frozen."""
     from warpmill.bench import charge_positions
@@ -108,8 +119,8 @@ def main(argv=None):
         scenes = scenes_of(case, a.device)
         charge = quick_charge(scenes, a.device, a.settle, 2000)
         cell = float(scenes[0].media.diameter)
-        variants = [("as settled", {}), ("shuffled", {}), ("by cell", {})]
-        variants.append(("as settled", {"pair_list": "lanes"} if len(charge["x"]) > 50000 else {"pair_list": "full"}))
+        variants = [("as settled", {}), ("shuffled", {}), ("by cell", {}),
+                    ("as settled", {"pair_list": other_pair_list(a.device, scenes, len(charge["x"]))})]
         for how, engine in variants:
             ch = permuted(charge, order_of(charge, how, cell))
             r = time_case(scenes, ch, a.device, steps=a.steps, engine=engine)

@@ -40,6 +40,7 @@ def main(argv=None):
     ap.add_argument("--every", type=float, default=0.1)
     ap.add_argument("--device", default="cpu")
     a = ap.parse_args(argv)
+    from gpu_order import order_of  # this folder's (the script's own folder is on sys.path)
     from warpmill.bench import _size_case, scenes_of
     from warpmill.engine import Simulation
 
@@ -50,11 +51,9 @@ def main(argv=None):
     print(f"{n} balls; |i - j| of listed pairs: median, fraction > 32, fraction > 1024", flush=True)
 
     def show(label):
-        x = sim.state_numpy()[0]
-        q = np.floor((x - x.min(axis=0)) / float(scenes[0].media.diameter)).astype(np.int64)
-        span = q.max(axis=0) + 1
+        order = order_of({"x": sim.state_numpy()[0], "counts": [n]}, "by cell", float(scenes[0].media.diameter))
         by_cell = np.empty(n, dtype=np.int64)
-        by_cell[np.argsort((q[:, 2] * span[1] + q[:, 1]) * span[0] + q[:, 0], kind="stable")] = np.arange(n)
+        by_cell[order] = np.arange(n)  # the new index of each ball
         rows = [("as stored", None), ("shuffled", rng.permutation(n)), ("by cell", by_cell)]
         print(f"{label}: " + "; ".join("%s %.0f, %.3f, %.3f" % ((k,) + pair_distance(sim, p)) for k, p in rows),
               flush=True)

@@ -4,7 +4,7 @@ host thread (``StreamShare``).
 A study batch on a GPU is bound by the latency of one step (a few thousand balls do not
 fill the card), so batches run one after the other leave most of it idle; run side by side
 on their own streams, their kernels can overlap on the card.  On the full reference study
-on one H100 (2026-12-22), two side by side took 515 s of sweep against about 617 s one
+on one H100 (2026-12-22), two side by side took 515 s of sweep against about 600 s one
 after another, so a sweep runs up to two (``sweep.execute.STREAMS_PER_GPU``, which has the
 numbers).
 

@@ -58,12 +58,11 @@ def study_scenes(quick: bool = False, base: Scene | None = None, seeds: int | No
     speeds, sizes = (QUICK_SPEEDS, QUICK_SIZES) if quick else (FULL_SPEEDS, FULL_SIZES)
     dim_speeds = QUICK_DIM_SPEEDS if quick else FULL_SPEEDS
     scenes = []
-    for events, group in ((True, [d for d in sizes if round(d, 6) in EVENT_SIZES]),
-                          (False, [d for d in sizes if round(d, 6) not in EVENT_SIZES])):
-        if group:
-            scenes += expand_grid(base.with_overrides(['domain.dimension="2d"', f"run.events={str(events).lower()}"]),
-                                  {"mill.speed_percent_critical": list(speeds), "liner.profile": list(LIFTERS),
-                                   "media.diameter": group}, seeds)
+    for d in sizes:
+        events = "true" if round(d, 6) in EVENT_SIZES else "false"
+        scenes += expand_grid(base.with_overrides(['domain.dimension="2d"', f"run.events={events}"]),
+                              {"mill.speed_percent_critical": list(speeds), "liner.profile": list(LIFTERS),
+                               "media.diameter": [d]}, seeds)
     scenes += expand_grid(base.with_overrides(['liner.profile="45"', "media.diameter=0.03", "run.events=false"]),
                           {"domain.dimension": ["slab", "3d"], "mill.speed_percent_critical": list(dim_speeds)},
                           seeds)
