@@ -129,13 +129,19 @@ def make_neighbor_kernels(feat: Features):
         ri: float_t,
         skin: float_t,
         count: int,
+        cursor: int,
         x_in: wp.array(dtype=vec3),
         radius: wp.array(dtype=float_t),
         list_old: T.NeighborList,
         old_count: int,
         list_new: T.NeighborList,
-    ) -> int:
-        """Append j (of ball i's world) to i's list when within cut-off; returns the new count."""
+    ):
+        """Append j (of ball i's world) to i's list when within cut-off, with the spring (and
+        event) of j's entry in the old row; returns (the new count, the search's next start).
+        The old row is searched from ``cursor`` (just after the last partner found there),
+        wrapping round: old and new rows come from the same scan of the cells, so a pair that
+        lasts is found at once or soon, where a search from the start walks the row.  A partner
+        is in a row at most once, so where the search starts changes nothing it finds."""
         d = xi - x_in[j]
         d = vec3(d[0], d[1], d[2] + shift)
         cut = ri + radius[j] + skin
@@ -146,17 +152,23 @@ def make_neighbor_kernels(feat: Features):
                 h = vec3(zero, zero, zero)
                 ev = closed_state()
                 if wp.static(feat.friction or feat.events):
-                    for k in range(old_count):
+                    k = cursor
+                    for _probe in range(old_count):
+                        if k >= old_count:
+                            k = 0
                         if list_old.nbr[i, k] == j:
                             if wp.static(feat.friction):
                                 h = list_old.hist[i, k]
                             if wp.static(feat.events):
                                 ev = list_old.events[i, k]
+                            cursor = k + 1
+                            break
+                        k += 1
                 list_new.hist[i, count] = h
                 if wp.static(feat.events):
                     list_new.events[i, count] = ev
-            return count + 1
-        return count
+            return count + 1, cursor
+        return count, cursor
 
     @wp.func
     def grid_candidates(
@@ -169,15 +181,17 @@ def make_neighbor_kernels(feat: Features):
         ri: float_t,
         skin: float_t,
         count: int,
+        cursor: int,
         grid: CellGrid,
         model: T.Model,
         x_in: wp.array(dtype=vec3),
         list_old: T.NeighborList,
         old_count: int,
         list_new: T.NeighborList,
-    ) -> int:
+    ):
         """Ball i's candidates from the cells its query box (p +- query_r) meets, each cell
-        once (a box wider than the grid is cut to its dims); returns the new count.  The box's
+        once (a box wider than the grid is cut to its dims); returns the new count and the old
+        row's search start (``add_candidate``).  The box's
         first cell is wrapped once (``cell_key``'s rule) and the others from it by one
         subtraction: integer division is the dearest part of a query on the CPU."""
         inv = grid.inv_width
@@ -213,10 +227,10 @@ def make_neighbor_kernels(feat: Features):
                             break
                         j = grid.ids[s]
                         if partner(i, j) and model.ball_world[j] == w:
-                            count = add_candidate(i, j, shift, xi, ri, skin, count, x_in, model.radius, list_old,
-                                                  old_count, list_new)
+                            count, cursor = add_candidate(i, j, shift, xi, ri, skin, count, cursor, x_in,
+                                                          model.radius, list_old, old_count, list_new)
                         s += 1
-        return count
+        return count, cursor
 
     @wp.kernel(module="unique")
     def build_list_grid(
@@ -238,19 +252,20 @@ def make_neighbor_kernels(feat: Features):
         old_count = wp.min(list_old.count[i], list_old.nbr.shape[1])
         query_r = float(ri + r_max + skin)
         count = int(0)
+        cursor = int(0)
         p = pts[i]
         w = model.ball_world[i]
-        count = grid_candidates(i, w, p, query_r, zero, xi, ri, skin, count, grid, model, x_in, list_old, old_count,
-                                list_new)
+        count, cursor = grid_candidates(i, w, p, query_r, zero, xi, ri, skin, count, cursor, grid, model, x_in,
+                                        list_old, old_count, list_new)
         if wp.static(feat.periodic):
             period = model.world_length[w]
             reach = ri + r_max + skin
             if xi[2] < reach:
-                count = grid_candidates(i, w, p + wp.vec3(0.0, 0.0, float(period)), query_r, period, xi, ri, skin,
-                                        count, grid, model, x_in, list_old, old_count, list_new)
+                count, cursor = grid_candidates(i, w, p + wp.vec3(0.0, 0.0, float(period)), query_r, period, xi, ri,
+                                                skin, count, cursor, grid, model, x_in, list_old, old_count, list_new)
             if xi[2] > period - reach:
-                count = grid_candidates(i, w, p - wp.vec3(0.0, 0.0, float(period)), query_r, -period, xi, ri, skin,
-                                        count, grid, model, x_in, list_old, old_count, list_new)
+                count, cursor = grid_candidates(i, w, p - wp.vec3(0.0, 0.0, float(period)), query_r, -period, xi, ri,
+                                                skin, count, cursor, grid, model, x_in, list_old, old_count, list_new)
         list_new.count[i] = count
         x_build[i] = xi
 
@@ -274,6 +289,7 @@ def make_neighbor_kernels(feat: Features):
         w = model.ball_world[i]
         old_count = wp.min(list_old.count[i], list_old.nbr.shape[1])
         count = int(0)
+        cursor = int(0)
         start = i + 1
         if wp.static(not feat.half_list):
             start = i
@@ -289,7 +305,8 @@ def make_neighbor_kernels(feat: Features):
                     period = model.world_length[w]
                     dz = xi[2] - x_in[j][2]
                     shift = -period * wp.floor(dz / period + float_t(0.5))
-                count = add_candidate(i, j, shift, xi, ri, skin, count, x_in, model.radius, list_old, old_count, list_new)
+                count, cursor = add_candidate(i, j, shift, xi, ri, skin, count, cursor, x_in, model.radius, list_old,
+                                              old_count, list_new)
         list_new.count[i] = count
         x_build[i] = xi
 

@@ -206,6 +206,48 @@ def test_history_survives_rebuild():
         np.testing.assert_array_equal(before[key], after[key])
 
 
+@pytest.mark.parametrize("neighbor", ["grid", "brute"])
+@pytest.mark.parametrize("pair_list", ["half", "full"])
+@pytest.mark.parametrize("dim", DIMS)
+def test_rebuild_carries_each_spring_by_partner(dim, pair_list, neighbor):
+    """A rebuild gives each listed pair the spring its partner's entry held in the old row and
+    a new pair none, whatever the old row's order: every old entry gets its own spring, each
+    old row is shuffled (so the build's search through it cannot rely on the order of its own
+    scan), and the balls move so that pairs enter and leave the list.  The oracle is the
+    {(i, j): spring} of the old rows."""
+    rng = np.random.default_rng(5)
+    n = {"2d": 60, "slab": 250, "3d": 400}[dim]
+    x = _random_charge(dim, n, rng)
+    sim = Simulation(scene(dim), positions=x, threads=1, neighbor=neighbor, overlaps="allow", pair_list=pair_list)
+    lst = sim.lists[sim.nlist]
+    nbr, hist = lst.nbr.numpy(), lst.hist.numpy()
+    count = np.minimum(lst.count.numpy(), nbr.shape[1])
+    old = {}
+    for i in range(n):
+        c = count[i]
+        order = rng.permutation(c)
+        nbr[i, :c] = nbr[i, :c][order]
+        hist[i, :c] = rng.uniform(-1e-5, 1e-5, (c, 3))
+        old.update({(i, int(j)): hist[i, k].copy() for k, j in enumerate(nbr[i, :c])})
+    lst.nbr.assign(nbr)
+    lst.hist.assign(hist)
+    moved = x + rng.normal(0.0, 0.002, x.shape) * (np.array([1, 1, 0]) if dim == "2d" else 1)
+    if dim == "slab":
+        moved[:, 2] %= sim.model.world_length[0]
+    sim.state.x.assign(moved.astype(sim.state.x.numpy().dtype))
+    sim.build_neighbors()
+    lst = sim.lists[sim.nlist]
+    nbr, hist = lst.nbr.numpy(), lst.hist.numpy()
+    count = np.minimum(lst.count.numpy(), nbr.shape[1])
+    kept = new = 0
+    for i in range(n):
+        for k in range(count[i]):
+            want = old.get((i, int(nbr[i, k])))
+            kept, new = kept + (want is not None), new + (want is None)
+            np.testing.assert_array_equal(hist[i, k], np.zeros(3) if want is None else want, err_msg=f"{(i, nbr[i, k])}")
+    assert kept > n and new > 0  # most pairs lasted, some are new
+
+
 def _liner_overlaps(x, theta, radius, geometry, margin, corners):
     """{(ball, element id)} of the balls overlapping the shell, a lifter face (where the ball
     projects on it) or, with ``corners``, a lifter corner by more than ``margin`` [m]; the
