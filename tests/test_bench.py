@@ -54,6 +54,31 @@ def test_bench_cli_json_and_plot(monkeypatch, tmp_path):
     assert png.stat().st_size > 1000
 
 
+def test_turn_before_timing_is_its_own_charge_and_is_checked(monkeypatch, tmp_path, capsys):
+    """``--turn`` turns the settled charge that many revolutions of the slowest world before it
+    is timed: its own cached charge, whose liner has turned that many revolutions (the still
+    settle adds none), recorded in the JSON; a turn outside (0, 20] is refused by name."""
+    import math
+
+    case = _tiny(monkeypatch, tmp_path)
+    scenes = bench.scenes_of(case, "cpu")
+    short = bench.settled_charge(scenes, "cpu", log=lambda s: None)
+    long = bench.settled_charge(scenes, "cpu", log=lambda s: None, turn=0.1)
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 2
+    for ch, rev in ((short, 0.05), (long, 0.1)):  # |theta|: the drive's sense is the scene's
+        assert abs(float(ch["theta"][0])) == pytest.approx(2 * math.pi * rev, rel=0.01)
+    out = tmp_path / "b.json"
+    assert main(["bench", "--steps", "20", "--threads", "1", "--groups", "dims", "--turn", "0.1",
+                 "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["turn_revolutions_before_timing"] == 0.1
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 2  # the 0.1 charge, from the cache
+    for bad in ("0", "-1", "25", "nan"):
+        assert main(["bench", "--steps", "20", "--turn", bad]) != 0
+        assert "--turn" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="turn"):
+        bench.settled_charge(scenes, "cpu", turn=0.0)
+
+
 def test_bench_times_the_engine_options(monkeypatch, tmp_path):
     """--pair-list, --device-loop and --list-layout reach the timed Simulation (one thread)."""
     _tiny(monkeypatch, tmp_path)

@@ -2,7 +2,7 @@
 
 Used by ``warpmill bench`` and ``benchmarks/bench_engine.py``.  Each case first
 settles its charge (``time.settle`` with the mill still, then ``TURN_REVOLUTIONS``
-of the turning mill), keeps that state in a cache (``~/.cache/warpmill/bench``,
+of the turning mill, or ``--turn``), keeps that state in a cache (``~/.cache/warpmill/bench``,
 keyed by the scene), then restarts from it, steps ``WARM_STEPS`` (kernels
 compiled, springs re-grown, lists rebuilt) and times ``steps`` steps of the turning
 mill.  Where the time goes is measured per phase: the step kernel (ball-ball and
@@ -34,8 +34,15 @@ import numpy as np
 from .scene import Scene, default_scene
 
 TURN_REVOLUTIONS = 0.25
-"""Revolutions the settled charge turns before it is cached (the charge reaches its
-running shape: shoulder, toe and cascade form within a quarter turn)."""
+"""Revolutions (of the batch's slowest world) the settled charge turns before it is cached, by
+default (``warpmill bench --turn``).  A quarter turn gives the charge its shoulder and toe, but
+not yet the contacts of a steady state: one 2D mill of 10 mm balls at 65 % critical had 1.60
+touching pairs a ball still, 0.16 at 0.01 revolution (the drive's start kicks the bed
+apart), 0.22 at 0.25, 0.35 at 1 and 0.39 at 2 (2026-12-22); a steady state costs a step more
+(``benchmarks/gpu_steady.py``: x1.19 for the 2D batch of 1e6 balls on an H100).  ``--turn 2``
+times a steady state; its charges take longer to make, once (cached by the turn)."""
+MAX_TURN_REVOLUTIONS = 20.0
+"""The longest turn ``settled_charge`` accepts [revolutions]."""
 WARM_STEPS = 300
 """Steps after a restart before timing (compilation, springs, first rebuilds)."""
 CACHE_VERSION = 2
@@ -116,12 +123,15 @@ def scenes_of(case: Case, device: str) -> list[Scene]:
     return out
 
 
-def settled_charge(scenes: list[Scene], device: str, log=print) -> dict:
+def settled_charge(scenes: list[Scene], device: str, log=print, turn: float | None = None) -> dict:
     """Positions, velocities, spins and liner angles of the settled, turning charge of the
-    batch (computed once, then read from the cache)."""
+    batch after ``turn`` revolutions of its slowest world (default ``TURN_REVOLUTIONS``),
+    computed once, then read from the cache."""
     from .engine import Simulation
 
-    key = hashlib.sha1((f"v{CACHE_VERSION} turn={TURN_REVOLUTIONS}\n" + "\n".join(
+    turn = TURN_REVOLUTIONS if turn is None else turn
+    check_turn(turn)
+    key = hashlib.sha1((f"v{CACHE_VERSION} turn={turn}\n" + "\n".join(
         s.with_overrides(['run.device="cpu"', "run.threads=1"]).to_toml() for s in scenes)).encode()).hexdigest()[:16]
     path = cache_dir() / f"{key}.npz"
     if path.exists():
@@ -133,7 +143,7 @@ def settled_charge(scenes: list[Scene], device: str, log=print) -> dict:
     sim.step(settle)
     sim.set_omega([s.omega() for s in scenes])
     period = max(s.revolution_period() for s in scenes)
-    sim.step(int(math.ceil(TURN_REVOLUTIONS * period / sim.dt)))
+    sim.step(int(math.ceil(turn * period / sim.dt)))
     x, v, w = sim.state_numpy()
     out = {"x": x, "v": v, "w": w, "theta": sim.liner_angle(), "steps": np.array(sim.step_index),
            "counts": np.bincount(sim.model.ball_world, minlength=sim.model.n_worlds)}
@@ -144,6 +154,12 @@ def settled_charge(scenes: list[Scene], device: str, log=print) -> dict:
     os.replace(tmp, path)
     log(f"  (settled {sim.model.n_balls} balls in {sim.step_index} steps, {time.perf_counter() - t0:.0f} s; cached)")
     return out
+
+
+def check_turn(turn, name: str = "turn") -> None:
+    """Refuse a turn before timing outside (0, ``MAX_TURN_REVOLUTIONS``] revolutions."""
+    if not (isinstance(turn, (int, float)) and math.isfinite(turn) and 0.0 < turn <= MAX_TURN_REVOLUTIONS):
+        raise ValueError(f"{name} = {turn!r}: must be in (0, {MAX_TURN_REVOLUTIONS:g}] revolutions")
 
 
 def charge_positions(charge: dict) -> list[np.ndarray]:
@@ -295,11 +311,14 @@ def machine() -> dict:
 
 
 def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=None, threads=None,
-              features: bool = True, engine: dict | None = None, log=print) -> dict:
+              features: bool = True, engine: dict | None = None, log=print, turn: float | None = None) -> dict:
     """All cases of ``groups`` (default: every group) on ``device``; returns the results.
-    ``engine``: options of the timed Simulations (pair_list, device_loop, list_layout)."""
+    ``engine``: options of the timed Simulations (pair_list, device_loop, list_layout);
+    ``turn``: revolutions each charge turns before it is timed (``settled_charge``)."""
     import warp as wp
 
+    turn = TURN_REVOLUTIONS if turn is None else turn
+    check_turn(turn)
     dev = wp.get_device(device)
     is_cpu = dev.is_cpu
     thread_opts = threads or ((1, 2) if is_cpu else (1,))
@@ -310,7 +329,7 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
             continue
         scenes = scenes_of(case, device)
         log(f"{case.name}")
-        charge = settled_charge(scenes, device, log)
+        charge = settled_charge(scenes, device, log, turn)
         for th in thread_opts:
             r = dict(time_case(scenes, charge, device, th, steps, engine=engine), case=case.name, group=case.group,
                      **case.tags)
@@ -330,7 +349,7 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
         for case in TERMS:
             scenes = scenes_of(case, device)
             log(f"terms: {case.name}")
-            charge = settled_charge(scenes, device, log)
+            charge = settled_charge(scenes, device, log, turn)
             r = {"case": case.name, **time_terms(scenes, charge, device)}
             terms.append(r)
             log(f"  step {r['step_us']:.1f} us: ball-ball {r['ball_ball_us']:.1f}, ball-liner {r['ball_liner_us']:.1f}, "
@@ -343,14 +362,14 @@ def run_bench(device: str = "cpu", steps: int = 2000, big: bool = False, groups=
             case = Case(name, FEATURE_BASE + sets, "features")
             scenes = scenes_of(case, device)
             log(f"feature: {name}")
-            r = dict(time_case(scenes, settled_charge(scenes, device, log), device, 1, steps), case=name)
+            r = dict(time_case(scenes, settled_charge(scenes, device, log, turn), device, 1, steps), case=name)
             base = base or r["us_per_step"]
             r["cost_vs_baseline"] = r["us_per_step"] / base
             feats.append(r)
             log(f"  {r['us_per_step']:8.1f} us/step  x{r['cost_vs_baseline']:.2f} [{r['kernel']}]")
     return {"machine": machine(), "device": str(dev), "bandwidth_bytes_per_s": bandwidth, "steps": steps,
             "warm_steps": WARM_STEPS,
-            "turn_revolutions_before_timing": TURN_REVOLUTIONS, "cases": rows, "terms": terms, "features": feats}
+            "turn_revolutions_before_timing": turn, "cases": rows, "terms": terms, "features": feats}
 
 
 def plot_bench(res: dict, path: str) -> None:

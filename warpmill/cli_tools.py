@@ -28,6 +28,9 @@ def add_bench_parser(sub) -> None:
                    help="the device repeats steps until a flag (one thread)")
     b.add_argument("--list-layout", choices=["rows", "columns"],
                    help="list rows and liner slots stored row by row (default) or column by column")
+    b.add_argument("--turn", type=float, metavar="REV",
+                   help="revolutions each settled charge turns before it is timed (default 0.25; 2 for a steady "
+                        "state), in (0, 20]")
     b.add_argument("--json", "--out", dest="json", metavar="FILE", help="also write the results as JSON")
     b.add_argument("--plot", metavar="FILE.png", help="also draw particle-steps/s against balls")
     b.set_defaults(func=cmd_bench)
@@ -40,6 +43,13 @@ def cmd_bench(args) -> int:
 
     if args.steps < 10:
         return print_error("--steps must be >= 10")
+    if args.turn is not None:
+        from .bench import check_turn
+
+        try:
+            check_turn(args.turn, "--turn")
+        except ValueError as e:
+            return print_error(str(e))
     engine = {"pair_list": args.pair_list, "device_loop": args.device_loop, "list_layout": args.list_layout}
     one = [f for f, on in (("--device-loop", args.device_loop), ("--pair-list lanes", args.pair_list == "lanes"))
            if on]
@@ -47,7 +57,7 @@ def cmd_bench(args) -> int:
         return print_error(f"{one[0]} runs on one thread: --threads 1")
     threads = args.threads or ([1] if one else None)
     res = run_bench(args.device, args.steps, args.big, groups=args.groups, threads=threads, engine=engine,
-                    log=lambda s: print(s, flush=True))
+                    log=lambda s: print(s, flush=True), turn=args.turn)
     res["command"] = " ".join(shlex.quote(a) for a in sys.argv)
     m = res["machine"]
     print(f"machine: {m.get('cpu_model', m['processor'])}, {m['cpus']} cpus, device {res['device']}, "
