@@ -23,6 +23,8 @@ The skin changes which pairs are tested, never which touch, so every variant is 
 physics; they differ in the order of sums only.
 
 ``--small``: 1e4 balls and a batch of 16 (to try the script on a CPU).
+
+Like ``gpu_order.py`` it times a start-up charge; ``gpu_steady.py`` times a steady state.
 """
 
 import argparse

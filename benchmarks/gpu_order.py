@@ -21,6 +21,9 @@ sweep's and bench's default is the order as settled; if ``shuffled`` is much slo
 long run loses speed as its charge mixes and the engine should sort its balls.
 
 ``--small``: the same on 1e4 balls and a batch of 16 (to try the script on a CPU).
+
+The charge is a start-up (the drive's start has just kicked the bed apart: 0.11 touching pairs a
+ball in the 2D batch); ``gpu_steady.py`` times the same cases at steady state, which costs more.
 """
 
 import argparse
