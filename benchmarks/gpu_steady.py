@@ -21,7 +21,7 @@ same scenes, in one process:
   rebuilds would give back after the charge has mixed.
 
 Per line: microseconds a step, particle-steps per second, rebuilds, touching pairs a ball
-(``Simulation.neighbor_pairs`` at the end of the timing) and the ratio to the memory floor.
+(of the charge it starts from, through ``Simulation.neighbor_pairs``) and the ratio to the memory floor.
 """
 
 import argparse
@@ -65,7 +65,7 @@ def tiled(charge, n_worlds):
 
 
 def timed(label, scenes, charge, device, steps, bw, pair_list=None, compile_out=()):
-    """One timing line (``time_case`` and the touching pairs a ball from the final list;
+    """One timing line (``time_case`` and the touching pairs a ball of the charge;
     ``compile_out``: terms left out of the kernels, to see what they cost)."""
     from warpmill.bench import time_case
 
