@@ -33,20 +33,23 @@ import time
 import numpy as np
 
 
-def quick_charge(scenes, device, settle_s, turn_steps):
-    """The charge after ``settle_s`` of the still mill and ``turn_steps`` of the turning one."""
+def quick_charge(scenes, device, settle_s, turn_steps=None, revolutions=None):
+    """The charge after ``settle_s`` of the still mill and ``turn_steps`` of the turning one
+    (or ``revolutions`` of the batch's slowest world)."""
     from warpmill.engine import Simulation
 
     t0 = time.perf_counter()
     sim = Simulation(scenes, device=device)
     sim.step(int(math.ceil(settle_s / sim.dt)))
     sim.set_omega([s.omega() for s in scenes])
+    if turn_steps is None:
+        turn_steps = int(math.ceil(revolutions * max(s.revolution_period() for s in scenes) / sim.dt))
     sim.step(turn_steps)
     x, v, w = sim.state_numpy()
     out = {"x": x, "v": v, "w": w, "theta": sim.liner_angle(),
            "counts": np.bincount(sim.model.ball_world, minlength=sim.model.n_worlds)}
-    print(f"  charge: {sim.model.n_balls} balls, {sim.step_index} steps in {time.perf_counter() - t0:.1f} s",
-          flush=True)
+    print(f"  charge: {sim.model.n_balls} balls, {turn_steps} steps turning ({sim.step_index} in all) in "
+          f"{time.perf_counter() - t0:.1f} s", flush=True)
     sim.close()
     return out
 

@@ -25,33 +25,10 @@ Per line: microseconds a step, particle-steps per second, rebuilds, touching pai
 """
 
 import argparse
-import math
-import time
 
 import numpy as np
 
-from gpu_order import order_of, permuted
-
-
-def turned_charge(scenes, device, settle_s, revolutions, turn_steps=None):
-    """The charge after ``settle_s`` of the still mill, then ``revolutions`` of the slowest
-    world (or ``turn_steps`` steps)."""
-    from warpmill.engine import Simulation
-
-    t0 = time.perf_counter()
-    sim = Simulation(scenes, device=device)
-    sim.step(int(math.ceil(settle_s / sim.dt)))
-    sim.set_omega([s.omega() for s in scenes])
-    if turn_steps is None:
-        turn_steps = int(math.ceil(revolutions * max(s.revolution_period() for s in scenes) / sim.dt))
-    sim.step(turn_steps)
-    x, v, w = sim.state_numpy()
-    out = {"x": x, "v": v, "w": w, "theta": sim.liner_angle(),
-           "counts": np.bincount(sim.model.ball_world, minlength=sim.model.n_worlds)}
-    print(f"  charge: {sim.model.n_balls} balls, {turn_steps} steps turning ({sim.step_index} in all) in "
-          f"{time.perf_counter() - t0:.1f} s", flush=True)
-    sim.close()
-    return out
+from gpu_order import order_of, permuted, quick_charge
 
 
 def tiled(charge, n_worlds):
@@ -122,9 +99,9 @@ def main(argv=None):
         scenes = scenes_of(case, a.device)
         base = scenes[:21]  # scenes_of repeats its speeds every 7 worlds and its lifters every 3
         print(case.name, flush=True)
-        charges = [] if a.skip_start else [("start-up (2 000 steps)", turned_charge(base, a.device, a.settle, 0, 2000))]
-        charges.append((f"after {a.revolutions[0]:g} revolutions", turned_charge(base, a.device, a.settle,
-                                                                               a.revolutions[0])))
+        charges = [] if a.skip_start else [("start-up (2 000 steps)", quick_charge(base, a.device, a.settle, 2000))]
+        charges.append((f"after {a.revolutions[0]:g} revolutions", quick_charge(base, a.device, a.settle,
+                                                                              revolutions=a.revolutions[0])))
         for label, ch in charges:
             for pl in lists:
                 timed(label, scenes, tiled(ch, nb), a.device, a.steps, bw, pl)
@@ -137,10 +114,10 @@ def main(argv=None):
         print(case.name, flush=True)
         cell = float(scenes[0].media.diameter)
         if not a.skip_start:
-            start = turned_charge(scenes, a.device, a.settle, 0, 2000)
+            start = quick_charge(scenes, a.device, a.settle, 2000)
             for pl in lists:
                 timed("start-up (2 000 steps)", scenes, start, a.device, a.steps, bw, pl)
-        steady = turned_charge(scenes, a.device, a.settle, a.revolutions[1])
+        steady = quick_charge(scenes, a.device, a.settle, revolutions=a.revolutions[1])
         for pl in lists:
             timed(f"after {a.revolutions[1]:g} revolutions", scenes, steady, a.device, a.steps, bw, pl)
             timed("  the same, by cell", scenes, permuted(steady, order_of(steady, "by cell", cell)), a.device,
