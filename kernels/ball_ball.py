@@ -26,6 +26,7 @@ from warpmill.schema import KIND_BALL_BALL
 from .contacts import PAIR_BALL_BALL, make_common
 from .events import make_event_funcs
 from .features import Features
+from .launch_shape import kernel_options
 from .types import make_types
 
 
@@ -224,7 +225,7 @@ def make_row_pass(feat: Features):
     row_ball, row_entry = make_pair_funcs(feat)
     lanes = feat.row_lanes
 
-    @wp.kernel(module="unique")
+    @wp.kernel(**kernel_options("rows"))
     def rows(
         offset: int,
         flag_slot: int,

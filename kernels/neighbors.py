@@ -38,6 +38,7 @@ import warp as wp
 from .contacts import make_min_image
 from .events import make_event_funcs
 from .features import Features
+from .launch_shape import kernel_options
 from .types import make_types
 
 
@@ -232,7 +233,7 @@ def make_neighbor_kernels(feat: Features):
                         s += 1
         return count, cursor
 
-    @wp.kernel(module="unique")
+    @wp.kernel(**kernel_options("build"))
     def build_list_grid(
         grid: CellGrid,
         offset: int,

@@ -18,6 +18,7 @@ import warp as wp
 from .contacts import PAIR_BALL_BALL, PAIR_BALL_LINER, make_contact_funcs
 from .features import Features
 from .integrate import make_integrator
+from .launch_shape import kernel_options
 from .types import make_types
 from .walls import make_liner_rotation
 
@@ -146,7 +147,7 @@ def make_step_funcs(feat: Features):
         if wp.dot(moved, moved) > half_skin * half_skin:
             acc_out.move_flag[flag_slot] = 1
 
-    @wp.kernel(module="unique")
+    @wp.kernel(**kernel_options("step"))
     def step(
         offset: int,
         flag_slot: int,
