@@ -12,7 +12,7 @@ are rebuilt for it in this process, and each case is timed as ``warpmill bench``
 included), the variants in alternating order over ``--rounds``.
 
 Cases: ``2d`` and ``3d``, the million-ball charges of ``gpu_ncu.py make`` (the 2D batch after 2
-revolutions, the 3D mill at start-up; made if absent); ``study10`` and ``study30``, the study's
+revolutions, the 3D mill at start-up; made if absent), ``2d:K`` the 2D batch's first K worlds; ``study10`` and ``study30``, the study's
 2d 10 mm and 30 mm batches (all their worlds) 3 000 steps after the drive starts.
 """
 
@@ -33,6 +33,13 @@ def rebuild_kernels():
 
     for f in (step.make_step_funcs, step.make_step_kernel, ball_ball.make_row_pass, neighbors.make_neighbor_kernels):
         f.cache_clear()
+
+
+def first_worlds(charge, k):
+    """The charge of a batch's first ``k`` worlds."""
+    n = int(np.sum(charge["counts"][:k]))
+    return {"x": charge["x"][:n], "v": charge["v"][:n], "w": charge["w"][:n],
+            "theta": np.asarray(charge["theta"])[:k], "counts": charge["counts"][:k]}
 
 
 def study_charge(size, device):
@@ -69,12 +76,15 @@ def main(argv=None):
 
     for case in a.cases:
         t0 = time.perf_counter()
-        if case in ("2d", "3d"):
-            path = os.path.join(a.charges, f"{case}.npz")
+        if case.split(":")[0] in ("2d", "3d"):
+            name, _, worlds = case.partition(":")
+            path = os.path.join(a.charges, f"{name}.npz")
             if not os.path.exists(path):
-                gpu_ncu.make([case], a.charges, a.device)
+                gpu_ncu.make([name], a.charges, a.device)
             charge = dict(np.load(path))
-            scenes = gpu_ncu.scenes_for(case, a.device)
+            scenes = gpu_ncu.scenes_for(name, a.device)
+            if worlds:  # the batch's first worlds only
+                scenes, charge = scenes[:int(worlds)], first_worlds(charge, int(worlds))
         else:
             scenes, charge = study_charge(0.01 if case == "study10" else 0.03, a.device)
         print(f"{case}: {len(charge['x'])} balls in {len(scenes)} worlds (charge in {time.perf_counter() - t0:.1f} s)",
