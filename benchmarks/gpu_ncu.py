@@ -7,7 +7,7 @@
 ``make`` builds the charges ``gpu_steady.py`` times and saves them (``DIR/2d.npz``, ``DIR/3d.npz``):
 the batch of 2 560 2D mills of 394 balls of 10 mm after 2 revolutions of its slowest world
 (its 21 distinct mills turned on their own, then copied), and the 3D mill of ~1e6 balls of
-10 mm 2 000 steps after the drive starts (0.6 revolution takes 190 s on an H100).
+10 mm 2 000 steps after the drive starts (``--revolutions-3d 0.6``: 0.6 revolution, 190 s on an H100).
 ``launch`` loads one and steps it a launch a step (no graph, no device loop: the kernels are
 those of the engine's default, each launched on its own so the profiler sees it), for
 ``--steps`` steps; run it under ``ncu`` to read the step's kernels' counters.
@@ -29,7 +29,7 @@ def scenes_for(case, device):
     return scenes_of(_size_case(1000000, True), device)
 
 
-def make(cases, folder, device):
+def make(cases, folder, device, revolutions_3d=None):
     from gpu_order import quick_charge
     from gpu_steady import tiled
 
@@ -39,7 +39,8 @@ def make(cases, folder, device):
         if case == "2d":
             ch = tiled(quick_charge(scenes[:21], device, 0.3, revolutions=2.0), len(scenes))
         else:
-            ch = quick_charge(scenes, device, 0.3, 2000)
+            ch = (quick_charge(scenes, device, 0.3, 2000) if revolutions_3d is None
+                  else quick_charge(scenes, device, 0.3, revolutions=revolutions_3d))
         np.savez(os.path.join(folder, f"{case}.npz"), **ch)
 
 
@@ -71,9 +72,10 @@ def main(argv=None):
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--steps", type=int, default=12)
     ap.add_argument("--pair-list", choices=["full", "lanes"])
+    ap.add_argument("--revolutions-3d", type=float, help="make: turn the 3D mill this many revolutions (default: 2 000 steps)")
     a = ap.parse_args(argv)
     if a.what == "make":
-        make(a.cases, a.charges, a.device)
+        make(a.cases, a.charges, a.device, a.revolutions_3d)
     else:
         for case in a.cases:
             launch(case, a.charges, a.device, a.steps, a.pair_list)

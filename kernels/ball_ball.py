@@ -225,7 +225,7 @@ def make_row_pass(feat: Features):
     row_ball, row_entry = make_pair_funcs(feat)
     lanes = feat.row_lanes
 
-    @wp.kernel(**kernel_options("rows"))
+    @wp.kernel(**kernel_options("rows", feat.register_caps))
     def rows(
         offset: int,
         flag_slot: int,

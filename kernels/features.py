@@ -42,6 +42,11 @@ class Features:
     L threads of a row pass before the step (``ball_ball.make_row_pass``), whose L parts of
     the ``PairSums`` the step adds up."""
 
+    register_caps: bool = False
+    """On a GPU, the launch shapes of a grid of many balls: the step and row-pass kernels compiled
+    under a register cap, so more threads fit a multiprocessor (``kernels/launch_shape.py``;
+    chosen by ``warpmill.gpu_defaults.gpu_register_caps``).  The CPU ignores it."""
+
     @property
     def liner_slots(self) -> bool:
         """Liner contacts need per-ball slots keyed by element (history or events)."""
@@ -68,4 +73,6 @@ class Features:
             parts.append(f"rows-{self.row_lanes}")
         if not self.ball_ball:
             parts.append("no-ball-ball")
+        if self.register_caps:
+            parts.append("capped")
         return "-".join(parts)

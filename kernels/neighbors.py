@@ -233,7 +233,7 @@ def make_neighbor_kernels(feat: Features):
                         s += 1
         return count, cursor
 
-    @wp.kernel(**kernel_options("build"))
+    @wp.kernel(**kernel_options("build", feat.register_caps))
     def build_list_grid(
         grid: CellGrid,
         offset: int,

@@ -147,7 +147,7 @@ def make_step_funcs(feat: Features):
         if wp.dot(moved, moved) > half_skin * half_skin:
             acc_out.move_flag[flag_slot] = 1
 
-    @wp.kernel(**kernel_options("step"))
+    @wp.kernel(**kernel_options("step", feat.register_caps))
     def step(
         offset: int,
         flag_slot: int,

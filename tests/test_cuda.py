@@ -133,6 +133,39 @@ def test_cuda_engine_defaults_from_the_environment(monkeypatch):
     assert sim.step_index == 50
 
 
+@pytest.mark.parametrize("dim,pair_list", [("2d", "full"), ("2d", "lanes"), ("3d", "lanes")])
+def test_cuda_register_caps_give_the_uncapped_run(dim, pair_list):
+    """The step and row pass compiled under register caps (``kernels/launch_shape.py``: what does
+    not fit spills to local memory, blocks of 128 threads) run the same arithmetic: the same
+    state, accumulators and rebuilds bit for bit as Warp's own shape, through a turning mill."""
+    out = []
+    for caps in (False, True):
+        s = scene(dim, **{"run.device": "cuda:0", "mill.speed_percent_critical": 80.0})
+        sim = Simulation(s, pair_list=pair_list, register_caps=caps)
+        assert sim.features.register_caps == caps
+        sim.step(1000)
+        sim.set_omega(s.omega())
+        sim.step(2000)
+        out.append((sim.state_numpy(), sim.take_accumulators(), sim.n_rebuilds))
+    (sa, aa, ra), (sb, ab, rb) = out
+    assert ra == rb > 1
+    for a, b in zip(sa + aa, sb + ab):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_cuda_register_caps_default_by_size(monkeypatch):
+    """A GPU batch from GPU_CAPPED_MIN_BALLS balls up builds the capped kernels, below it not."""
+    from warpmill.gpu_defaults import GPU_CAPPED_MIN_BALLS, GPU_ENGINE_ENV
+
+    monkeypatch.delenv(GPU_ENGINE_ENV, raising=False)
+    small = Simulation(scene("2d", **{"run.device": "cuda:0"}))
+    assert small.model.n_balls < GPU_CAPPED_MIN_BALLS and not small.features.register_caps
+    big = Simulation([scene("2d", **{"run.device": "cuda:0", "media.diameter": 0.01})] * 130)
+    assert big.model.n_balls >= GPU_CAPPED_MIN_BALLS and big.features.register_caps
+    big.step(20)
+    assert big.step_index == 20
+
+
 def test_cuda_tables_stored_by_columns_run_as_by_rows():
     """On the GPU (full list, graphs): list rows and liner slots stored column by column give
     the row-major run bit for bit."""

@@ -32,7 +32,7 @@ from .event_log import EventLog
 from .threads import Split
 from .model import Model, build_model, neighbor_build, per_world, rows_of_three
 from .flags import DRAIN_EVERY, LOOP_STEPS, FlagLooks
-from .gpu_defaults import GPU_DEFAULTS, gpu_engine_defaults, gpu_pair_list
+from .gpu_defaults import GPU_DEFAULTS, gpu_engine_defaults, gpu_pair_list, gpu_register_caps
 from .launches import Launches
 from .rebuild import Rebuilds, make_cell_grid
 from .readout import ReadOut
@@ -95,8 +95,11 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
     steps), ``loop_steps`` (the device loop's steps an iteration, one of
     ``warpmill.flags.LOOP_STEPS``; default: the most the lazy flags' K allows), ``list_layout``
     ("rows": the list rows and liner slots stored row by row; "columns":
-    column by column, read coalesced by a GPU).  The GPU's defaults (``warpmill/gpu_defaults.py``, measured)
-    of the last three can be set by the environment (``GPU_ENGINE_ENV``).
+    column by column, read coalesced by a GPU), ``register_caps`` (a GPU compiles the step and
+    row-pass kernels under register caps, ``kernels/launch_shape.py``; default: from
+    ``GPU_CAPPED_MIN_BALLS`` balls up; the CPU ignores it).  The GPU's defaults
+    (``warpmill/gpu_defaults.py``, measured) of the last four can be set by the environment
+    (``GPU_ENGINE_ENV``).
 
     ``warpmill.Simulation`` is this class.  Build the engine, step it yourself, read the
     state as numpy arrays (``warpmill.run`` does this with sampling, frames and the power
@@ -137,6 +140,7 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         device_loop: bool | None = None,
         list_layout: str | None = None,
         loop_steps: int | None = None,
+        register_caps: bool | None = None,
     ):
         init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -171,6 +175,9 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
             raise ValueError(f"pair_list = {pair_list!r}: allowed 'half', 'full', 'lanes'")
         self.pair_list = pair_list
         """How ball-ball pairs are listed and computed ("half", "full", "lanes")."""
+        if register_caps is None:
+            register_caps = False if self.device.is_cpu else gpu_register_caps(m.n_balls, env)
+        off["register_caps"] = bool(register_caps) and not self.device.is_cpu  # the CPU has no register file
         off["half_list"] = pair_list == "half"
         off["row_lanes"] = ROW_LANES if pair_list == "lanes" else 0
         self.features: Features = dataclasses.replace(m.features, **off)

@@ -9,11 +9,11 @@ import os
 GPU_ENGINE_ENV = "WARPMILL_GPU_ENGINE"
 """Environment variable with the GPU's engine defaults, for timing them in whole runs and sweeps
 without a code change: comma-separated ``pair_list=full|lanes``, ``device_loop=0|1``,
-``list_layout=rows|columns``, ``loop_steps=2|4|8`` (what a Simulation on a CUDA device takes
-when the caller passes None; the CPU ignores it)."""
+``list_layout=rows|columns``, ``loop_steps=2|4|8``, ``register_caps=0|1`` (what a Simulation on a
+CUDA device takes when the caller passes None; the CPU ignores it)."""
 GPU_ENGINE_CHOICES = {"pair_list": ("full", "lanes"), "device_loop": ("0", "1"), "list_layout": ("rows", "columns"),
-                      "loop_steps": ("2", "4", "8")}
-_PARSE = {"device_loop": lambda v: v == "1", "loop_steps": int}
+                      "loop_steps": ("2", "4", "8"), "register_caps": ("0", "1")}
+_PARSE = {"device_loop": lambda v: v == "1", "loop_steps": int, "register_caps": lambda v: v == "1"}
 """How a value of ``GPU_ENGINE_ENV`` becomes the keyword's (the others stay strings)."""
 GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows"}
 """The GPU's engine defaults, from ``benchmarks/gpu_lanes.py`` on an H200 (2026-12-20,
@@ -42,6 +42,20 @@ def gpu_pair_list(n_balls: int, env: dict, dim: int = 3) -> str:
     if dim == 2 and n_balls >= GPU_LANES_MAX_BALLS:
         return "full"
     return GPU_DEFAULTS["pair_list"]
+
+
+GPU_CAPPED_MIN_BALLS = 50_000
+"""A GPU compiles the step and row-pass kernels under register caps (``Features.register_caps``,
+``kernels/launch_shape.py`` ``CAPPED_SHAPES``) for a batch of this many balls or more: on one H100
+the caps gave x0.62 a step at 1e6 2D balls, x0.82 at 1e5, x0.87 for the 3D mill of 1e6, and
+x1.03-1.04 (slower) at 1.5e3-2.5e4, where the grid has too few threads to fill what they free."""
+
+
+def gpu_register_caps(n_balls: int, env: dict) -> bool:
+    """Whether a GPU batch of ``n_balls`` balls runs the capped kernels (``GPU_ENGINE_ENV`` first)."""
+    if "register_caps" in env:
+        return env["register_caps"]
+    return n_balls >= GPU_CAPPED_MIN_BALLS
 
 
 def gpu_engine_defaults() -> dict:

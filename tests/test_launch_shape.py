@@ -1,0 +1,70 @@
+"""The heavy kernels' CUDA launch shapes (``kernels/launch_shape.py``): chosen by size, carried
+to the kernels, overridable for benchmarks with a checked environment variable.  Their physics
+on a GPU (capped and uncapped kernels give the same run bit for bit) is in tests/test_cuda.py."""
+
+import dataclasses
+
+import pytest
+
+from helpers import scene
+from warpmill.engine import Simulation
+from warpmill.gpu_defaults import GPU_CAPPED_MIN_BALLS, gpu_engine_defaults, gpu_register_caps
+from warpmill.kernels import launch_shape
+from warpmill.kernels.ball_ball import make_row_pass
+from warpmill.kernels.features import Features
+from warpmill.kernels.step import make_step_kernel
+
+
+def test_register_caps_default_by_size_and_from_the_environment(monkeypatch):
+    """A GPU batch runs the capped kernels from GPU_CAPPED_MIN_BALLS balls up, not below; the
+    environment's choice wins on both sides."""
+    assert not gpu_register_caps(1, {}) and not gpu_register_caps(GPU_CAPPED_MIN_BALLS - 1, {})
+    assert gpu_register_caps(GPU_CAPPED_MIN_BALLS, {}) and gpu_register_caps(10**6, {})
+    monkeypatch.setenv("WARPMILL_GPU_ENGINE", "register_caps=0")
+    assert not gpu_register_caps(10**6, gpu_engine_defaults())
+    monkeypatch.setenv("WARPMILL_GPU_ENGINE", "register_caps=1")
+    assert gpu_register_caps(10, gpu_engine_defaults())
+    monkeypatch.setenv("WARPMILL_GPU_ENGINE", "register_caps=yes")
+    with pytest.raises(ValueError, match="register_caps = 'yes'; allowed: 0, 1"):
+        gpu_engine_defaults()
+
+
+def test_the_cpu_ignores_register_caps():
+    """A CPU launch has no register file: asked for or not, the CPU builds its one kernel set."""
+    s = scene("2d")
+    assert not Simulation(s, register_caps=True).features.register_caps
+    assert Simulation(s, register_caps=True).features == Simulation(s).features
+
+
+def test_capped_features_reach_the_kernels(monkeypatch):
+    """Features.register_caps gives the step and row-pass kernels the capped shapes (threads a
+    block as a module option, the register cap as the kernel's), and no caps without it."""
+    monkeypatch.delenv("WARPMILL_CUDA_KERNELS", raising=False)
+    feat = Features(dim=2, row_lanes=4)
+    capped = dataclasses.replace(feat, register_caps=True)
+    for make, name in ((make_step_kernel, "step"), (make_row_pass, "rows")):
+        block, regs = launch_shape.CAPPED_SHAPES[name]
+        k = make(capped)
+        assert k.options.get("cuda_max_registers") == regs
+        assert k.module.options["block_dim"] == block
+        plain = make(feat)
+        assert "cuda_max_registers" not in plain.options
+        assert plain.module.options["block_dim"] == launch_shape.DEFAULT_BLOCK
+    assert "capped" in capped.label() and "capped" not in feat.label()
+
+
+def test_launch_shapes_from_the_environment(monkeypatch):
+    """WARPMILL_CUDA_KERNELS replaces a kernel's shape, capped or not; a bad entry is refused
+    with the variable, the kernel and the allowed range named."""
+    monkeypatch.setenv("WARPMILL_CUDA_KERNELS", "step=64:96, rows=512")
+    assert launch_shape.shape_of("step") == launch_shape.shape_of("step", True) == (64, 96)
+    assert launch_shape.shape_of("rows", True) == (512, 0)
+    assert launch_shape.shape_of("build", True) == launch_shape.CAPPED_SHAPES["build"]
+    for bad, msg in (("walls=128", "kernel 'walls': allowed step, rows, build"),
+                     ("step=100", r"step threads a block = 100: allowed multiples of 32 in \[32, 1024\]"),
+                     ("step=2048", "threads a block = 2048"),
+                     ("rows=128:300", r"rows register cap = 300: allowed 0 \(none\) or \[24, 255\]"),
+                     ("step=big", "expected name=THREADS")):
+        monkeypatch.setenv("WARPMILL_CUDA_KERNELS", bad)
+        with pytest.raises(ValueError, match=f"WARPMILL_CUDA_KERNELS: .*{msg}"):
+            launch_shape.shape_of("step")
