@@ -10,8 +10,9 @@ ncu --version | tail -1
 for c in $cases; do
   [ -f /tmp/ncu_charges/$c.npz ] || timeout 300 python3 gpu_ncu.py make $c 2>&1 | tee -a "$OUT/make.log"
 done
+kernels=${NCU_KERNELS:-step|rows}  # e.g. NCU_KERNELS='step|rows|build_list_grid' NCU_SKIP=0 NCU_COUNT=4
 for c in $cases; do
-  timeout 240 ncu --clock-control none -k 'regex:step|rows' --launch-skip 6 --launch-count 2 --set full \
+  timeout 240 ncu --clock-control none -k "regex:$kernels" --launch-skip "${NCU_SKIP:-6}" --launch-count "${NCU_COUNT:-2}" --set full \
     python3 gpu_ncu.py launch $c > "$OUT/ncu_$c.txt" 2>&1
   echo "$c: ncu rc $?"; grep -E "Duration|Registers Per|Achieved Occupancy|Memory Throughput|DRAM Throughput|Theoretical Occupancy|Block Limit Registers" "$OUT/ncu_$c.txt" | head -30
 done
