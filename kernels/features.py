@@ -43,8 +43,8 @@ class Features:
     the ``PairSums`` the step adds up."""
 
     register_caps: bool = False
-    """On a GPU, the launch shapes of a grid of many balls: the step and row-pass kernels compiled
-    under a register cap, so more threads fit a multiprocessor (``kernels/launch_shape.py``;
+    """On a GPU, a grid of many balls: the step and row-pass kernels compiled under a register
+    cap, so more threads fit a multiprocessor (``kernels/launch_shape.py``;
     chosen by ``warpmill.gpu_defaults.gpu_register_caps``).  The CPU ignores it."""
 
     @property

@@ -136,7 +136,7 @@ def test_cuda_engine_defaults_from_the_environment(monkeypatch):
 @pytest.mark.parametrize("dim,pair_list", [("2d", "full"), ("2d", "lanes"), ("3d", "lanes")])
 def test_cuda_register_caps_give_the_uncapped_run(dim, pair_list):
     """The step and row pass compiled under register caps (``kernels/launch_shape.py``: what does
-    not fit spills to local memory, blocks of 128 threads) run the same arithmetic: the same
+    not fit spills to local memory) run the same arithmetic: the same
     state, accumulators and rebuilds bit for bit as Warp's own shape, through a turning mill."""
     out = []
     for caps in (False, True):

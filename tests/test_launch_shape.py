@@ -37,34 +37,30 @@ def test_the_cpu_ignores_register_caps():
 
 
 def test_capped_features_reach_the_kernels(monkeypatch):
-    """Features.register_caps gives the step and row-pass kernels the capped shapes (threads a
-    block as a module option, the register cap as the kernel's), and no caps without it."""
+    """Features.register_caps gives the step and row-pass kernels their register caps, and no
+    caps without it."""
     monkeypatch.delenv("WARPMILL_CUDA_KERNELS", raising=False)
     feat = Features(dim=2, row_lanes=4)
     capped = dataclasses.replace(feat, register_caps=True)
     for make, name in ((make_step_kernel, "step"), (make_row_pass, "rows")):
-        block, regs = launch_shape.CAPPED_SHAPES[name]
-        k = make(capped)
-        assert k.options.get("cuda_max_registers") == regs
-        assert k.module.options["block_dim"] == block
-        plain = make(feat)
-        assert "cuda_max_registers" not in plain.options
-        assert plain.module.options["block_dim"] == launch_shape.DEFAULT_BLOCK
+        assert launch_shape.REGISTER_CAPS[name] > 0
+        assert make(capped).options.get("cuda_max_registers") == launch_shape.REGISTER_CAPS[name]
+        assert "cuda_max_registers" not in make(feat).options
     assert "capped" in capped.label() and "capped" not in feat.label()
 
 
-def test_launch_shapes_from_the_environment(monkeypatch):
-    """WARPMILL_CUDA_KERNELS replaces a kernel's shape, capped or not; a bad entry is refused
+def test_register_caps_from_the_environment(monkeypatch):
+    """WARPMILL_CUDA_KERNELS replaces a kernel's cap, capped or not; a bad entry is refused
     with the variable, the kernel and the allowed range named."""
-    monkeypatch.setenv("WARPMILL_CUDA_KERNELS", "step=64:96, rows=512")
-    assert launch_shape.shape_of("step") == launch_shape.shape_of("step", True) == (64, 96)
-    assert launch_shape.shape_of("rows", True) == (512, 0)
-    assert launch_shape.shape_of("build", True) == launch_shape.CAPPED_SHAPES["build"]
+    monkeypatch.setenv("WARPMILL_CUDA_KERNELS", "step=96, rows=0")
+    assert launch_shape.cap_of("step") == launch_shape.cap_of("step", True) == 96
+    assert launch_shape.cap_of("rows", True) == 0
+    assert launch_shape.cap_of("build", True) == launch_shape.REGISTER_CAPS["build"]
+    assert launch_shape.kernel_options("rows", True) == {"module": "unique"}
     for bad, msg in (("walls=128", "kernel 'walls': allowed step, rows, build"),
-                     ("step=100", r"step threads a block = 100: allowed multiples of 32 in \[32, 1024\]"),
-                     ("step=2048", "threads a block = 2048"),
-                     ("rows=128:300", r"rows register cap = 300: allowed 0 \(none\) or \[24, 255\]"),
-                     ("step=big", "expected name=THREADS")):
+                     ("rows=300", r"rows register cap = 300: allowed 0 \(none\) or \[24, 255\]"),
+                     ("step=8", "step register cap = 8"),
+                     ("step=128:64", "expected name=REGISTERS")):
         monkeypatch.setenv("WARPMILL_CUDA_KERNELS", bad)
         with pytest.raises(ValueError, match=f"WARPMILL_CUDA_KERNELS: .*{msg}"):
-            launch_shape.shape_of("step")
+            launch_shape.cap_of("step")

@@ -46,8 +46,8 @@ def gpu_pair_list(n_balls: int, env: dict, dim: int = 3) -> str:
 
 GPU_CAPPED_MIN_BALLS = 50_000
 """A GPU compiles the step and row-pass kernels under register caps (``Features.register_caps``,
-``kernels/launch_shape.py`` ``CAPPED_SHAPES``) for a batch of this many balls or more: on one H100
-the caps gave x0.62 a step at 1e6 2D balls, x0.82 at 1e5, x0.87 for the 3D mill of 1e6, and
+``kernels/launch_shape.py`` ``REGISTER_CAPS``) for a batch of this many balls or more: on one H100
+the caps gave x0.62 a step at 1e6 2D balls, x0.82 at 1e5, x0.91 for the 3D mill of 1e6, and
 x1.03-1.04 (slower) at 1.5e3-2.5e4, where the grid has too few threads to fill what they free."""
 
 
