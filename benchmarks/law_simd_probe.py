@@ -11,7 +11,9 @@ native8 6.61, bit-equal in forces, springs and energies (the same IEEE operation
 order; selects replace the branches).  The same native loop with clang's vectoriser off
 (``#pragma clang loop vectorize(disable) interleave(disable)``): 23.51 against 22.26, so the
 gain is the 8-wide SIMD, not the branches' removal.  (``law_ilp_probe.py``: the Warp law
-unrolled over 4 or 8 pairs is not vectorised and gains nothing.)"""
+unrolled over 4 or 8 pairs is not vectorised and gains nothing.)  Inside the pair pass the law
+is ~15 % of the pass on the study's calm 2d 10 mm bed (README, Speed), so the engine would gain
+far less than this ratio."""
 import sys, time
 import numpy as np
 import warp as wp
