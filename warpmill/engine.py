@@ -176,7 +176,7 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         self.pair_list = pair_list
         """How ball-ball pairs are listed and computed ("half", "full", "lanes")."""
         if register_caps is None:
-            register_caps = False if self.device.is_cpu else gpu_register_caps(m.n_balls, env)
+            register_caps = gpu_register_caps(m.n_balls, env)
         off["register_caps"] = bool(register_caps) and not self.device.is_cpu  # the CPU has no register file
         off["half_list"] = pair_list == "half"
         off["row_lanes"] = ROW_LANES if pair_list == "lanes" else 0
