@@ -3,6 +3,10 @@
     python benchmarks/gpu_shapes.py [--device cuda:0] [--cases 2d 3d study10 study30] [--rounds 2]
                                     [--steps 1000] [--variants "" "step=0,rows=0" "step=96" ...]
 
+A variant may also set the threads a block and the engine options: ``;``-separated parts
+``caps:step=96``, ``blocks:rows=128,step=64`` (``WARPMILL_CUDA_BLOCKS``), ``engine:lane_sum=1``
+(``WARPMILL_GPU_ENGINE``); a part without a prefix is the caps'.
+
 Nsight Compute (``benchmarks/gpu_ncu.py``) found the step kernel limited by its registers:
 167 a thread in the 2D batch, 254 in the 3D mill, so one block of 256 threads a
 multiprocessor (12.5 % occupancy) and a latency-bound kernel.  Each variant is a value of
@@ -39,6 +43,22 @@ def rebuild_kernels():
 
     for f in (step.make_step_funcs, step.make_step_kernel, ball_ball.make_row_pass, neighbors.make_neighbor_kernels):
         f.cache_clear()
+
+
+VARIANT_ENV = {"caps": "WARPMILL_CUDA_KERNELS", "blocks": "WARPMILL_CUDA_BLOCKS", "engine": "WARPMILL_GPU_ENGINE"}
+
+
+def variant_env(variant: str) -> dict:
+    """The environment of a variant: ``;``-separated ``caps:...`` (register caps, the default
+    when a part names none), ``blocks:...`` (threads a block), ``engine:...`` (engine options),
+    e.g. ``"engine:lane_sum=1;blocks:rows=128"``; what a variant does not name is unset."""
+    env = dict.fromkeys(VARIANT_ENV.values(), "")
+    for part in filter(None, (p.strip() for p in variant.split(";"))):
+        key, sep, val = part.partition(":")
+        if not sep or key not in VARIANT_ENV:
+            key, val = "caps", part
+        env[VARIANT_ENV[key]] = val
+    return env
 
 
 def first_worlds(charge, k):
@@ -98,18 +118,19 @@ def main(argv=None):
         res = {v: [] for v in a.variants}
         for r in range(a.rounds):
             for v in (a.variants if r % 2 == 0 else a.variants[::-1]):
-                os.environ["WARPMILL_CUDA_KERNELS"] = v
+                os.environ.update(variant_env(v))
                 rebuild_kernels()
                 out = time_case(scenes, charge, a.device, steps=a.steps)
                 res[v].append(out["us_per_step"])
                 print(f"  round {r} {v or 'default':14s} {out['us_per_step']:8.1f} us/step, "
                       f"{out['particle_steps_per_s']:.3e} particle-steps/s, {out['rebuilds']} rebuilds "
-                      f"({out['engine']['pair_list']})", flush=True)
+                      f"({out['engine']['kernels']})", flush=True)
         base = statistics.median(res[a.variants[0]])
         for v in a.variants:
             m = statistics.median(res[v])
             print(f"  {case} {v or 'default':14s} median {m:8.1f} us/step, x{m / base:.3f} the first", flush=True)
-    os.environ.pop("WARPMILL_CUDA_KERNELS", None)
+    for k in VARIANT_ENV.values():
+        os.environ.pop(k, None)
 
 
 if __name__ == "__main__":

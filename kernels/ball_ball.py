@@ -7,7 +7,8 @@ Three ways over one pair law (``pair_law``):
   order).  Each side keeps its own copy of the pair's tangential history (in its row);
   the copies evolve as mirror images.
 - full list split over lanes (``Features.row_lanes``): the same rows, L threads a row in a
-  row pass before the step (``make_row_pass``), each writing its part of the PairSums.
+  row pass before the step (``make_row_pass``), each writing its part of the PairSums (or,
+  ``Features.lane_sum`` on a GPU, lane 0 the row's sum through warp shuffles).
 - half list (CPU, ``Features.half_list``): row i holds the partners j > i; the pair pass
   computes each pair once and adds its force to both balls (``PairSums``, one part per
   CPU thread's range), so the law runs once a pair, as Newton's third law allows.
@@ -210,6 +211,33 @@ ROW_LANES = 4
 """Lanes per ball of the row pass (``make_row_pass``): lane l takes columns l, l + L, ... of
 the ball's full-list row."""
 
+LANE_VALUE_CUDA = r"""
+#if defined(__CUDA_ARCH__)
+    // the 4 consecutive threads of a row share a warp (blocks hold whole warps of 32, and a
+    // row's lanes start at a multiple of 4): the mask names exactly them
+    const unsigned mask = 0xFu << ((threadIdx.x & 31u) & ~3u);
+    auto out = v;
+    out[0] = __shfl_sync(mask, v[0], src, 4);
+    out[1] = __shfl_sync(mask, v[1], src, 4);
+    out[2] = __shfl_sync(mask, v[2], src, 4);
+    return out;
+#else
+    return v;  // never used: the CPU has no warps and builds no lane sum (Simulation masks it)
+#endif
+"""
+
+
+@functools.cache
+def make_lane_value(vec3):
+    """``lane_value(v, src)``: lane ``src``'s value of ``v`` among the 4 threads of a row
+    (a warp shuffle, CUDA); every lane of the row must call it."""
+    assert ROW_LANES == 4, "the shuffle's mask and width are written for 4 lanes"
+
+    @wp.func_native(LANE_VALUE_CUDA)
+    def lane_value(v: vec3, src: int) -> vec3: ...
+
+    return lane_value
+
 
 @functools.cache
 def make_row_pass(feat: Features):
@@ -224,6 +252,7 @@ def make_row_pass(feat: Features):
     T = make_types(feat)
     row_ball, row_entry = make_pair_funcs(feat)
     lanes = feat.row_lanes
+    lane_value = make_lane_value(vec3) if feat.lane_sum else None
 
     @wp.kernel(**kernel_options("rows", feat.register_caps))
     def rows(
@@ -252,9 +281,26 @@ def make_row_pass(feat: Features):
                 f_i = f_i + force
                 t_i = t_i + torque
             e_i = e_i + e
-        sums.force[lane, i] = f_i
-        sums.torque[lane, i] = t_i
-        sums.energy[lane, i] = e_i
+        if wp.static(feat.lane_sum):
+            # lane 0 adds the 4 lanes' sums in lane order, as the step adds 4 parts: the same
+            # additions in the same order, so the same bits, from a quarter of the traffic
+            f1 = lane_value(f_i, 1)
+            f2 = lane_value(f_i, 2)
+            f3 = lane_value(f_i, 3)
+            t1 = lane_value(t_i, 1)
+            t2 = lane_value(t_i, 2)
+            t3 = lane_value(t_i, 3)
+            e1 = lane_value(e_i, 1)
+            e2 = lane_value(e_i, 2)
+            e3 = lane_value(e_i, 3)
+            if lane == 0:
+                sums.force[0, i] = f_i + f1 + f2 + f3
+                sums.torque[0, i] = t_i + t1 + t2 + t3
+                sums.energy[0, i] = e_i + e1 + e2 + e3
+        else:
+            sums.force[lane, i] = f_i
+            sums.torque[lane, i] = t_i
+            sums.energy[lane, i] = e_i
 
     return rows
 

@@ -42,6 +42,12 @@ class Features:
     L threads of a row pass before the step (``ball_ball.make_row_pass``), whose L parts of
     the ``PairSums`` the step adds up."""
 
+    lane_sum: bool = False
+    """With row lanes on a GPU: the L lanes of a row add their sums up through warp shuffles
+    (``ball_ball.lane_value``) and lane 0 writes them, one part of the PairSums instead of L
+    (less memory traffic: written once, read once).  The sums are added in the order the step
+    adds L parts, so the run is bit for bit the one without it.  The CPU (no warps) ignores it."""
+
     register_caps: bool = False
     """On a GPU, a grid of many balls: the step and row-pass kernels compiled under a register
     cap, so more threads fit a multiprocessor (``kernels/launch_shape.py``;
@@ -51,6 +57,16 @@ class Features:
     def liner_slots(self) -> bool:
         """Liner contacts need per-ball slots keyed by element (history or events)."""
         return self.friction or self.events
+
+    @property
+    def sum_parts(self) -> int:
+        """Parts of the PairSums the step adds up: 2 for a half list's pair pass, L for a row
+        pass over L lanes (1 with ``lane_sum``), 0 for a full list gathered in the step."""
+        if self.half_list:
+            return 2
+        if self.row_lanes:
+            return 1 if self.lane_sum else self.row_lanes
+        return 0
 
     @property
     def float_t(self):
@@ -71,6 +87,8 @@ class Features:
             parts.append("half-list")
         if self.row_lanes:
             parts.append(f"rows-{self.row_lanes}")
+        if self.lane_sum:
+            parts.append("lane-sum")
         if not self.ball_ball:
             parts.append("no-ball-ball")
         if self.register_caps:

@@ -10,7 +10,9 @@ runs faster the more threads hide each other's waits.
 "rows", "build"): no cap, or with ``capped`` (``Features.register_caps``, a GPU grid of many
 balls) the cap of ``REGISTER_CAPS``.  The CPU ignores them (a CPU launch has no register file).
 The environment variable ``WARPMILL_CUDA_KERNELS`` overrides both for benchmarks, e.g.
-``step=96,rows=64`` (the register cap, 0 for none).
+``step=96,rows=64`` (the register cap, 0 for none); ``WARPMILL_CUDA_BLOCKS``, e.g.
+``rows=128,step=64``, sets the threads a block of a step's launches (``launch_blocks``; Warp's
+256 otherwise).
 
 A cap spills what does not fit to local memory (through L1), and more threads resident pays
 for that only where the grid has threads to fill them: measured on one H100 (2026-12-25,
@@ -50,6 +52,33 @@ def parse_caps(text: str) -> dict:
             raise ValueError(f"{ENV}: {name} register cap = {regs}: allowed 0 (none) or "
                              f"[{REGISTER_RANGE[0]}, {REGISTER_RANGE[1]}]")
         out[name] = regs
+    return out
+
+
+BLOCK_ENV = "WARPMILL_CUDA_BLOCKS"
+BLOCK_KERNELS = ("rows", "pairs", "step")
+"""The launches of a step whose threads a block ``BLOCK_ENV`` may set."""
+
+
+def launch_blocks(text: str | None = None) -> dict:
+    """``WARPMILL_CUDA_BLOCKS``'s value (or ``text``) as {launch: threads a block} (checked: a
+    whole number of warps, 32 to 1024; a row pass over lanes needs whole rows in a warp)."""
+    text = os.environ.get(BLOCK_ENV, "") if text is None else text
+    out = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        name, eq, spec = item.partition("=")
+        name = name.strip()
+        if not eq:
+            raise ValueError(f"{BLOCK_ENV}: {item!r}: expected name=THREADS")
+        if name not in BLOCK_KERNELS:
+            raise ValueError(f"{BLOCK_ENV}: launch {name!r}: allowed {', '.join(BLOCK_KERNELS)}")
+        try:
+            threads = int(spec)
+        except ValueError:
+            raise ValueError(f"{BLOCK_ENV}: {item!r}: expected name=THREADS") from None
+        if not (32 <= threads <= 1024 and threads % 32 == 0):
+            raise ValueError(f"{BLOCK_ENV}: {name} threads a block = {threads}: allowed a multiple of 32 in [32, 1024]")
+        out[name] = threads
     return out
 
 

@@ -94,22 +94,36 @@ def make_step_funcs(feat: Features):
         vc = state_in.vc[i]
         wc = state_in.wc[i]
         acc = f.new_accum(model.gravity * mi)
-        if wp.static(feat.ball_ball and (feat.half_list or feat.row_lanes > 0)):
-            # a pass before the step added this ball's pairs up in parts: a half list's pair pass
-            # (2 parts, cleared here for the next step), a full list's row pass (row_lanes parts,
-            # each rewritten every step)
+        if wp.static(feat.ball_ball and feat.half_list):
+            # a half list's pair pass added this ball's pairs up in 2 parts, cleared here for
+            # the next step
             zero3 = vec3(float_t(0.0), float_t(0.0), float_t(0.0))
-            for part in range(wp.static(2 if feat.half_list else feat.row_lanes)):
+            for part in range(2):
                 acc.force = acc.force + sums.force[part, i]
                 acc.torque = acc.torque + sums.torque[part, i]
                 e = sums.energy[part, i]
                 acc.diss_n = acc.diss_n + e[0]
                 acc.diss_t = acc.diss_t + e[1]
                 acc.energy = acc.energy + e[2]
-                if wp.static(feat.half_list):
-                    sums.force[part, i] = zero3
-                    sums.torque[part, i] = zero3
-                    sums.energy[part, i] = zero3
+                sums.force[part, i] = zero3
+                sums.torque[part, i] = zero3
+                sums.energy[part, i] = zero3
+        if wp.static(feat.ball_ball and feat.row_lanes > 0):
+            # a full list's row pass added this ball's row up in its lanes' parts (rewritten
+            # every step): the parts added in lane order first, then to gravity, the order in
+            # which a lane sum (``Features.lane_sum``: one part) adds them
+            f_row = sums.force[0, i]
+            t_row = sums.torque[0, i]
+            e_row = sums.energy[0, i]
+            for part in range(1, wp.static(feat.sum_parts)):
+                f_row = f_row + sums.force[part, i]
+                t_row = t_row + sums.torque[part, i]
+                e_row = e_row + sums.energy[part, i]
+            acc.force = acc.force + f_row
+            acc.torque = acc.torque + t_row
+            acc.diss_n = acc.diss_n + e_row[0]
+            acc.diss_t = acc.diss_t + e_row[1]
+            acc.energy = acc.energy + e_row[2]
         if wp.static(feat.ball_ball and not feat.half_list and feat.row_lanes == 0):
             acc = f.ball_ball(i, w, xi, vc, wc, ri, mi, period, model.material[w * 2 + PAIR_BALL_BALL], model,
                               state_in, nlist, acc_out, flag_slot, t_now, acc)

@@ -49,7 +49,8 @@ def test_bench_cli_json_and_plot(monkeypatch, tmp_path):
     assert 0 <= ph["neighbor_build"] <= row["us_per_step"]
     assert row["bytes_per_ball"] > 100 and row["memory_bytes"]["total"] == row["bytes_per_ball"] * 30
     assert row["device_pool_bytes"] is None  # measured only in a GPU's memory pool
-    assert row["engine"] == {"pair_list": "half", "device_loop": False, "list_layout": "rows"}
+    assert row["engine"] == {"pair_list": "half", "device_loop": False, "list_layout": "rows",
+                             "kernels": "2d-f32-friction-shell-segments-half-list"}
     assert res["machine"]["warp"] and res["command"]
     assert png.stat().st_size > 1000
 
@@ -86,7 +87,8 @@ def test_bench_times_the_engine_options(monkeypatch, tmp_path):
     assert main(["bench", "--steps", "20", "--groups", "dims", "--pair-list", "lanes", "--device-loop",
                  "--list-layout", "columns", "--json", str(out)]) == 0
     (row,) = json.loads(out.read_text())["cases"]
-    assert row["engine"] == {"pair_list": "lanes", "device_loop": True, "list_layout": "columns"}
+    assert row["engine"] == {"pair_list": "lanes", "device_loop": True, "list_layout": "columns",
+                             "kernels": "2d-f32-friction-shell-segments-rows-4"}
     assert row["threads"] == 1
     assert main(["bench", "--steps", "20", "--device-loop", "--threads", "1", "2"]) == 2
 

@@ -153,6 +153,32 @@ def test_cuda_register_caps_give_the_uncapped_run(dim, pair_list):
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("dim,caps,events,blocks", [("2d", False, True, ""), ("slab", False, False, "rows=32,step=64"),
+                                                    ("3d", False, False, ""), ("3d", True, True, "rows=64")])
+def test_cuda_lane_sum_gives_the_lane_parts_run(dim, caps, events, blocks, monkeypatch):
+    """The row pass's lanes added up through warp shuffles (``Features.lane_sum``, one part of
+    the PairSums) give the run of the 4 parts the step adds, bit for bit: the same additions in
+    the same order, through a turning mill with rebuilds (and blocks of 32 and 64 threads, a
+    row's 4 lanes still in one warp)."""
+    from helpers import assert_same_run
+    from warpmill.kernels.launch_shape import launch_blocks
+
+    monkeypatch.delenv("WARPMILL_GPU_ENGINE", raising=False)
+    sims = []
+    for lane_sum, blocks_of in ((False, ""), (True, blocks)):
+        monkeypatch.setenv("WARPMILL_CUDA_BLOCKS", blocks_of)
+        s = scene(dim, **{"run.device": "cuda:0", "mill.speed_percent_critical": 80.0, "run.events": events})
+        sim = Simulation(s, pair_list="lanes", register_caps=caps, lane_sum=lane_sum)
+        assert sim.features.lane_sum == lane_sum and sim.sums.force.shape[0] == (1 if lane_sum else 4)
+        sim.step(1000)
+        sim.set_omega(s.omega())
+        sim.step(2000)
+        sims.append(sim)
+    assert sims[1].launch_blocks == launch_blocks(blocks)
+    assert sims[0].n_rebuilds > 1
+    assert_same_run(*sims)
+
+
 def test_cuda_register_caps_default_by_size(monkeypatch):
     """A GPU batch from GPU_CAPPED_MIN_BALLS balls up builds the capped kernels, below it not."""
     from warpmill.gpu_defaults import GPU_CAPPED_MIN_BALLS, GPU_ENGINE_ENV

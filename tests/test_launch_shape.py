@@ -64,3 +64,45 @@ def test_register_caps_from_the_environment(monkeypatch):
         monkeypatch.setenv("WARPMILL_CUDA_KERNELS", bad)
         with pytest.raises(ValueError, match=f"WARPMILL_CUDA_KERNELS: .*{msg}"):
             launch_shape.cap_of("step")
+
+
+def test_launch_blocks_from_the_environment(monkeypatch):
+    """WARPMILL_CUDA_BLOCKS sets the threads a block of a step's launches on a GPU (none by
+    default: Warp's 256); a bad entry names the variable, the launch and the allowed values."""
+    monkeypatch.delenv(launch_shape.BLOCK_ENV, raising=False)
+    assert launch_shape.launch_blocks() == {}
+    monkeypatch.setenv(launch_shape.BLOCK_ENV, "rows=128, step=64")
+    assert launch_shape.launch_blocks() == {"rows": 128, "step": 64}
+    for bad, msg in (("walls=128", "launch 'walls': allowed rows, pairs, step"),
+                     ("rows=100", r"rows threads a block = 100: allowed a multiple of 32 in \[32, 1024\]"),
+                     ("step=2048", "step threads a block = 2048"),
+                     ("step=0", "step threads a block = 0"),
+                     ("rows:128", "expected name=THREADS")):
+        monkeypatch.setenv(launch_shape.BLOCK_ENV, bad)
+        with pytest.raises(ValueError, match=f"{launch_shape.BLOCK_ENV}: .*{msg}"):
+            launch_shape.launch_blocks()
+    assert Simulation(scene("2d")).launch_blocks == {}  # the CPU's launches have no blocks
+
+
+def test_the_cpu_ignores_the_lane_sum():
+    """The lanes' warp-shuffle sum is a GPU's: on the CPU, asked for or not, the row pass writes
+    its 4 parts (the lane-sum kernel is never built there)."""
+    s = scene("slab")
+    sim = Simulation(s, pair_list="lanes", lane_sum=True)
+    assert not sim.features.lane_sum and sim.features.sum_parts == sim.features.row_lanes == 4
+    assert sim.sums.force.shape == (4, sim.model.n_balls)
+    assert sim.features == Simulation(s, pair_list="lanes").features
+
+
+def test_lane_sum_parts_and_traffic():
+    """With the lane sum the row pass leaves one part of the PairSums, not L, and the step's
+    modelled traffic loses the other parts' writes and reads (3 vec3 a part, each way)."""
+    feat = Features(dim=3, row_lanes=4)
+    summed = dataclasses.replace(feat, lane_sum=True)
+    assert (feat.sum_parts, summed.sum_parts) == (4, 1)
+    assert Features(dim=3, half_list=True).sum_parts == 2 and Features(dim=3).sum_parts == 0
+    assert "lane-sum" in summed.label() and "lane-sum" not in feat.label()
+    sim = Simulation(scene("slab"), pair_list="lanes")
+    before = sim.step_traffic_bytes()
+    sim.features = dataclasses.replace(sim.features, lane_sum=True)  # the model's arithmetic only
+    assert before - sim.step_traffic_bytes() == 3 * 2 * 3 * 12  # 3 parts less, written and read

@@ -229,7 +229,8 @@ def time_case(scenes: list[Scene], charge: dict, device: str = "cpu", threads: i
                                    "neighbor_build": 1e6 * timers["neighbor_build"] / steps,
                                    "probe_sample_us_each": 1e6 * sample_s},
             "kernel": sim.features.label(), "dt_s": sim.dt, "graphs": sim.graphs,
-            "engine": {"pair_list": sim.pair_list, "device_loop": sim.device_loop, "list_layout": sim.list_layout},
+            "engine": {"pair_list": sim.pair_list, "device_loop": sim.device_loop, "list_layout": sim.list_layout,
+                       "kernels": sim.features.label()},
             "bytes_per_ball": memory["per_ball"], "memory_bytes": memory, "device_pool_bytes": pool_bytes,
             "traffic_bytes_per_ball_step": traffic}
 

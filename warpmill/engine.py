@@ -19,6 +19,7 @@ import warp as wp
 
 from warpmill.kernels.ball_ball import ROW_LANES, make_pair_kernel, make_row_pass
 from warpmill.kernels.features import Features
+from warpmill.kernels.launch_shape import launch_blocks
 from warpmill.kernels.loop import LOOP_CONTROL
 from warpmill.kernels.neighbors import make_neighbor_kernels, make_pair_split
 from warpmill.kernels.step import make_step_kernel
@@ -32,7 +33,7 @@ from .event_log import EventLog
 from .threads import Split
 from .model import Model, build_model, neighbor_build, per_world, rows_of_three
 from .flags import DRAIN_EVERY, LOOP_STEPS, FlagLooks
-from .gpu_defaults import GPU_DEFAULTS, gpu_engine_defaults, gpu_pair_list, gpu_register_caps
+from .gpu_defaults import GPU_DEFAULTS, gpu_engine_defaults, gpu_lane_sum, gpu_pair_list, gpu_register_caps
 from .launches import Launches
 from .rebuild import Rebuilds, make_cell_grid
 from .readout import ReadOut
@@ -97,9 +98,11 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
     ("rows": the list rows and liner slots stored row by row; "columns":
     column by column, read coalesced by a GPU), ``register_caps`` (a GPU compiles the step and
     row-pass kernels under register caps, ``kernels/launch_shape.py``; default: from
-    ``GPU_CAPPED_MIN_BALLS`` balls up; the CPU ignores it).  The GPU's defaults
-    (``warpmill/gpu_defaults.py``, measured) of the last four can be set by the environment
-    (``GPU_ENGINE_ENV``).
+    ``GPU_CAPPED_MIN_BALLS`` balls up; the CPU ignores it), ``lane_sum`` (a GPU's row pass
+    adds its lanes' sums through warp shuffles, ``Features.lane_sum``: the same run bit for bit
+    with less traffic; default ``GPU_DEFAULTS["lane_sum"]``; the CPU and the other pair lists
+    ignore it).  The GPU's defaults (``warpmill/gpu_defaults.py``, measured) of the last five
+    can be set by the environment (``GPU_ENGINE_ENV``).
 
     ``warpmill.Simulation`` is this class.  Build the engine, step it yourself, read the
     state as numpy arrays (``warpmill.run`` does this with sampling, frames and the power
@@ -141,6 +144,7 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         list_layout: str | None = None,
         loop_steps: int | None = None,
         register_caps: bool | None = None,
+        lane_sum: bool | None = None,
     ):
         init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -180,6 +184,10 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         off["register_caps"] = bool(register_caps) and not self.device.is_cpu  # the CPU has no register file
         off["half_list"] = pair_list == "half"
         off["row_lanes"] = ROW_LANES if pair_list == "lanes" else 0
+        if lane_sum is None:
+            lane_sum = gpu_lane_sum(env)
+        # a warp's shuffles add the lanes' sums: a GPU's row pass only (the CPU has no warps)
+        off["lane_sum"] = bool(lane_sum) and not self.device.is_cpu and pair_list == "lanes"
         self.features: Features = dataclasses.replace(m.features, **off)
         self.float_t = self.features.float_t
         self.vec3 = self.features.vec3
@@ -251,7 +259,7 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         self.acc, self._flags = st.new_accumulators(T, ft, n, dev)
         """Accumulators, flags and the ended-event buffer (Accumulators)."""
         self.half_list = self.features.half_list
-        self.sums = st.new_pair_sums(T, v3, n, 2 if self.half_list else self.features.row_lanes, dev)
+        self.sums = st.new_pair_sums(T, v3, n, self.features.sum_parts, dev)
         """The pair sums of a half list's pair pass or a full list's row pass (PairSums)."""
         self._set_pair_order(n)
         self.k_pair_split = make_pair_split(self.float_t, self.features.periodic) if self.half_list else None
@@ -343,6 +351,8 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         self._graphs = {}
         self.block_dim = None
         """Threads per block of a graph's launches (None: Warp's default, 256)."""
+        self.launch_blocks = {} if cpu else launch_blocks()
+        """Threads a block of the step's launches by name, from ``WARPMILL_CUDA_BLOCKS`` (benchmarks)."""
         self.graph_replays = 0
         self.graph_steps = 0
         """Steps run inside replayed graphs (the rest were launched one by one)."""

@@ -9,13 +9,14 @@ import os
 GPU_ENGINE_ENV = "WARPMILL_GPU_ENGINE"
 """Environment variable with the GPU's engine defaults, for timing them in whole runs and sweeps
 without a code change: comma-separated ``pair_list=full|lanes``, ``device_loop=0|1``,
-``list_layout=rows|columns``, ``loop_steps=2|4|8``, ``register_caps=0|1`` (what a Simulation on a
+``list_layout=rows|columns``, ``loop_steps=2|4|8``, ``register_caps=0|1``, ``lane_sum=0|1`` (what a Simulation on a
 CUDA device takes when the caller passes None; the CPU ignores it)."""
 GPU_ENGINE_CHOICES = {"pair_list": ("full", "lanes"), "device_loop": ("0", "1"), "list_layout": ("rows", "columns"),
-                      "loop_steps": ("2", "4", "8"), "register_caps": ("0", "1")}
-_PARSE = {"device_loop": lambda v: v == "1", "loop_steps": int, "register_caps": lambda v: v == "1"}
+                      "loop_steps": ("2", "4", "8"), "register_caps": ("0", "1"), "lane_sum": ("0", "1")}
+_PARSE = {"device_loop": lambda v: v == "1", "loop_steps": int, "register_caps": lambda v: v == "1",
+          "lane_sum": lambda v: v == "1"}
 """How a value of ``GPU_ENGINE_ENV`` becomes the keyword's (the others stay strings)."""
-GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows"}
+GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows", "lane_sum": False}
 """The GPU's engine defaults, from ``benchmarks/gpu_lanes.py`` on an H200 (2026-12-20,
 ``benchmarks/results_h200_gpu_lanes_2026-12-20.log``; the study's 2d 10 and 30 mm batches, 36 worlds):
 the list split over lanes with the device's own loop took 14.8-15.0 and 19.6-20.4 us a step
@@ -56,6 +57,11 @@ def gpu_register_caps(n_balls: int, env: dict) -> bool:
     if "register_caps" in env:
         return env["register_caps"]
     return n_balls >= GPU_CAPPED_MIN_BALLS
+
+
+def gpu_lane_sum(env: dict) -> bool:
+    """Whether a GPU's row pass adds its lanes' sums through warp shuffles (``GPU_ENGINE_ENV`` first)."""
+    return env.get("lane_sum", GPU_DEFAULTS["lane_sum"])
 
 
 def gpu_engine_defaults() -> dict:

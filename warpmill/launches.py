@@ -257,13 +257,14 @@ class Launches:
         """The launches of one step from State ``s_in`` to ``s_out`` over the active balls (the
         row or pair pass, then the step kernel), as the graphs and the device loop record them."""
         n = self.n_active
+        blocks = self.launch_blocks
         if self.k_rows is not None:
-            wp.launch(self.k_rows, dim=self.features.row_lanes * n, device=self.device, block_dim=self.block_dim,
-                      inputs=self._rows_inputs(self.nlist, s_in))
+            wp.launch(self.k_rows, dim=self.features.row_lanes * n, device=self.device,
+                      block_dim=blocks.get("rows", self.block_dim), inputs=self._rows_inputs(self.nlist, s_in))
         if self.k_pairs is not None:
-            wp.launch(self.k_pairs, dim=n, device=self.device, block_dim=self.block_dim,
+            wp.launch(self.k_pairs, dim=n, device=self.device, block_dim=blocks.get("pairs", self.block_dim),
                       inputs=self._pair_inputs(self.nlist, 0, 0, s_in))
-        wp.launch(self.k_step, dim=n, device=self.device, block_dim=self.block_dim,
+        wp.launch(self.k_step, dim=n, device=self.device, block_dim=blocks.get("step", self.block_dim),
                   inputs=self._step_inputs(self.nlist, 0, 0, s_in, s_out))
 
     def _graph(self, n_steps: int):

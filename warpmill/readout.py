@@ -91,10 +91,11 @@ class ReadOut:
         if self.half_list:  # the pair sums (two parts): written by the pair pass, read and cleared by the step
             read += 2 * 3 * v3
             write += 2 * 2 * 3 * v3
-        elif self.features.row_lanes:  # a row pass's L parts: written by it, read by the step; each lane reads ball i
-            lanes = self.features.row_lanes
-            read += lanes * 3 * v3 + (lanes - 1) * (3 * v3 + model)
-            write += lanes * 3 * v3
+        elif self.features.row_lanes:  # a row pass's parts (L, or 1 with a lane sum): written by it, read by
+            lanes = self.features.row_lanes  # the step; each lane reads ball i
+            parts = self.features.sum_parts
+            read += parts * 3 * v3 + (lanes - 1) * (3 * v3 + model)
+            write += parts * 3 * v3
         return read + write
 
     def kernel_report(self) -> dict:
