@@ -55,6 +55,13 @@ def parse_caps(text: str) -> dict:
     return out
 
 
+CAPPED_BLOCKS = {"step": 128, "rows": 64}
+"""Threads a block of the capped kernels' launches (Warp's 256 otherwise).  On one H100
+(2026-12-25, ``benchmarks/results_h100_gpu_lane_sum_2026-12-25.log``, with the lane sum): the 3D
+mill of 998 844 balls at start-up 503.4 us a step against 525.0 at 256 (step 128 alone 512.4,
+with rows 128 505.9, step 64 510.3); the batch of 2 560 2D mills, step 128, 345.8 against 349.1;
+the study's small batches (uncapped) not faster (2d 10 mm, step 128: 16.9 against 16.6)."""
+
 BLOCK_ENV = "WARPMILL_CUDA_BLOCKS"
 BLOCK_KERNELS = ("rows", "pairs", "step")
 """The launches of a step whose threads a block ``BLOCK_ENV`` may set."""

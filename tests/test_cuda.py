@@ -179,15 +179,27 @@ def test_cuda_lane_sum_gives_the_lane_parts_run(dim, caps, events, blocks, monke
     assert_same_run(*sims)
 
 
+def test_cuda_lane_sum_by_default_without_events(monkeypatch):
+    """A GPU's row pass over lanes adds up through shuffles by default, not where events are logged."""
+    monkeypatch.delenv("WARPMILL_GPU_ENGINE", raising=False)
+    plain = Simulation(scene("3d", **{"run.device": "cuda:0"}))
+    logged = Simulation(scene("3d", **{"run.device": "cuda:0", "run.events": True}))
+    assert plain.pair_list == logged.pair_list == "lanes"
+    assert plain.features.lane_sum and not logged.features.lane_sum
+
+
 def test_cuda_register_caps_default_by_size(monkeypatch):
     """A GPU batch from GPU_CAPPED_MIN_BALLS balls up builds the capped kernels, below it not."""
     from warpmill.gpu_defaults import GPU_CAPPED_MIN_BALLS, GPU_ENGINE_ENV
+    from warpmill.kernels.launch_shape import BLOCK_ENV, CAPPED_BLOCKS
 
     monkeypatch.delenv(GPU_ENGINE_ENV, raising=False)
+    monkeypatch.delenv(BLOCK_ENV, raising=False)
     small = Simulation(scene("2d", **{"run.device": "cuda:0"}))
     assert small.model.n_balls < GPU_CAPPED_MIN_BALLS and not small.features.register_caps
     big = Simulation([scene("2d", **{"run.device": "cuda:0", "media.diameter": 0.01})] * 130)
     assert big.model.n_balls >= GPU_CAPPED_MIN_BALLS and big.features.register_caps
+    assert small.launch_blocks == {} and big.launch_blocks == CAPPED_BLOCKS
     big.step(20)
     assert big.step_index == 20
 

@@ -106,3 +106,26 @@ def test_lane_sum_parts_and_traffic():
     before = sim.step_traffic_bytes()
     sim.features = dataclasses.replace(sim.features, lane_sum=True)  # the model's arithmetic only
     assert before - sim.step_traffic_bytes() == 3 * 2 * 3 * 12  # 3 parts less, written and read
+
+
+def test_lane_sum_default_without_events_and_from_the_environment(monkeypatch):
+    """A GPU's lanes add up through shuffles by default where no collision events are logged
+    (with events the shuffled row pass measured 3x slower), not with them; the environment's
+    choice wins on both sides; a bad value is refused."""
+    from warpmill.gpu_defaults import gpu_lane_sum
+
+    assert gpu_lane_sum({}, events=False) and not gpu_lane_sum({}, events=True)
+    monkeypatch.setenv("WARPMILL_GPU_ENGINE", "lane_sum=0")
+    assert not gpu_lane_sum(gpu_engine_defaults(), events=False)
+    monkeypatch.setenv("WARPMILL_GPU_ENGINE", "lane_sum=1")
+    assert gpu_lane_sum(gpu_engine_defaults(), events=True)
+    monkeypatch.setenv("WARPMILL_GPU_ENGINE", "lane_sum=on")
+    with pytest.raises(ValueError, match="lane_sum = 'on'; allowed: 0, 1"):
+        gpu_engine_defaults()
+
+
+def test_capped_blocks_are_whole_rows_of_warps():
+    """The capped launches' threads a block pass the environment's own check (whole warps, so a
+    row's 4 lanes share one)."""
+    text = ",".join(f"{k}={v}" for k, v in launch_shape.CAPPED_BLOCKS.items())
+    assert launch_shape.launch_blocks(text) == launch_shape.CAPPED_BLOCKS

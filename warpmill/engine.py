@@ -19,7 +19,7 @@ import warp as wp
 
 from warpmill.kernels.ball_ball import ROW_LANES, make_pair_kernel, make_row_pass
 from warpmill.kernels.features import Features
-from warpmill.kernels.launch_shape import launch_blocks
+from warpmill.kernels.launch_shape import CAPPED_BLOCKS, launch_blocks
 from warpmill.kernels.loop import LOOP_CONTROL
 from warpmill.kernels.neighbors import make_neighbor_kernels, make_pair_split
 from warpmill.kernels.step import make_step_kernel
@@ -185,7 +185,7 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         off["half_list"] = pair_list == "half"
         off["row_lanes"] = ROW_LANES if pair_list == "lanes" else 0
         if lane_sum is None:
-            lane_sum = gpu_lane_sum(env)
+            lane_sum = gpu_lane_sum(env, m.features.events)
         # a warp's shuffles add the lanes' sums: a GPU's row pass only (the CPU has no warps)
         off["lane_sum"] = bool(lane_sum) and not self.device.is_cpu and pair_list == "lanes"
         self.features: Features = dataclasses.replace(m.features, **off)
@@ -351,8 +351,9 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         self._graphs = {}
         self.block_dim = None
         """Threads per block of a graph's launches (None: Warp's default, 256)."""
-        self.launch_blocks = {} if cpu else launch_blocks()
-        """Threads a block of the step's launches by name, from ``WARPMILL_CUDA_BLOCKS`` (benchmarks)."""
+        self.launch_blocks = {} if cpu else {**(CAPPED_BLOCKS if self.features.register_caps else {}), **launch_blocks()}
+        """Threads a block of the step's launches by name (``kernels/launch_shape.py``: with the register
+        caps ``CAPPED_BLOCKS``; ``WARPMILL_CUDA_BLOCKS`` first; Warp's 256 for the rest)."""
         self.graph_replays = 0
         self.graph_steps = 0
         """Steps run inside replayed graphs (the rest were launched one by one)."""

@@ -16,13 +16,21 @@ GPU_ENGINE_CHOICES = {"pair_list": ("full", "lanes"), "device_loop": ("0", "1"),
 _PARSE = {"device_loop": lambda v: v == "1", "loop_steps": int, "register_caps": lambda v: v == "1",
           "lane_sum": lambda v: v == "1"}
 """How a value of ``GPU_ENGINE_ENV`` becomes the keyword's (the others stay strings)."""
-GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows", "lane_sum": False}
+GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows", "lane_sum": True}
 """The GPU's engine defaults, from ``benchmarks/gpu_lanes.py`` on an H200 (2026-12-20,
 ``benchmarks/results_h200_gpu_lanes_2026-12-20.log``; the study's 2d 10 and 30 mm batches, 36 worlds):
 the list split over lanes with the device's own loop took 14.8-15.0 and 19.6-20.4 us a step
 against 19.0-19.2 and 28.9-29.2 for the full list with the host's look every K steps; rows by
 columns gained nothing (15.1-15.5, 20.7-20.9).  The full study ran on them
-(``docs/results/study/gpu_h200_2026-12-20``).  In 2D, lanes only below ``GPU_LANES_MAX_BALLS``."""
+(``docs/results/study/gpu_h200_2026-12-20``).  In 2D, lanes only below ``GPU_LANES_MAX_BALLS``.
+
+``lane_sum`` (``Features.lane_sum``), on one H100 (2026-12-25, ``benchmarks/gpu_shapes.py``,
+``benchmarks/results_h100_gpu_lane_sum_2026-12-25.log``): the 3D mill of 998 844 balls at
+start-up 525.0 against 571.3 us a step, the study's 2d 10 mm batch 16.6 against 16.8; but with
+collision events the row pass takes 3x as long (the study's 2d 30 mm batch, events on: 18.7
+against 6.6 us a launch in a graph, 36.6 against 24.6 a step; the 10 mm batch with events 19.7
+against 7.0; without events 5.5 against 5.3, ``benchmarks/gpu_lane_probe.py``), a cost not
+understood: so by default only where no events are logged."""
 GPU_LANES_MAX_BALLS = 50_000
 """A GPU lists the pairs of a 2D batch by lanes (``pair_list="lanes"``) below this many balls and
 in full rows at or above it; slabs and 3D mills by lanes at any size (``gpu_pair_list``).  Lanes
@@ -59,9 +67,12 @@ def gpu_register_caps(n_balls: int, env: dict) -> bool:
     return n_balls >= GPU_CAPPED_MIN_BALLS
 
 
-def gpu_lane_sum(env: dict) -> bool:
-    """Whether a GPU's row pass adds its lanes' sums through warp shuffles (``GPU_ENGINE_ENV`` first)."""
-    return env.get("lane_sum", GPU_DEFAULTS["lane_sum"])
+def gpu_lane_sum(env: dict, events: bool) -> bool:
+    """Whether a GPU's row pass adds its lanes' sums through warp shuffles (``GPU_ENGINE_ENV``
+    first): by default where the scene logs no collision events (``GPU_DEFAULTS``)."""
+    if "lane_sum" in env:
+        return env["lane_sum"]
+    return GPU_DEFAULTS["lane_sum"] and not events
 
 
 def gpu_engine_defaults() -> dict:
