@@ -154,14 +154,14 @@ def test_cuda_register_caps_give_the_uncapped_run(dim, pair_list):
 
 
 @pytest.mark.parametrize("dim,caps,events,blocks", [("2d", False, True, ""), ("slab", False, False, "rows=32,step=64"),
-                                                    ("3d", False, False, ""), ("3d", True, True, "rows=64")])
+                                                    ("3d", False, False, ""), ("3d", True, True, "rows=32,step=256")])
 def test_cuda_lane_sum_gives_the_lane_parts_run(dim, caps, events, blocks, monkeypatch):
     """The row pass's lanes added up through warp shuffles (``Features.lane_sum``, one part of
     the PairSums) give the run of the 4 parts the step adds, bit for bit: the same additions in
     the same order, through a turning mill with rebuilds (and blocks of 32 and 64 threads, a
     row's 4 lanes still in one warp)."""
     from helpers import assert_same_run
-    from warpmill.kernels.launch_shape import launch_blocks
+    from warpmill.kernels.launch_shape import CAPPED_BLOCKS, launch_blocks
 
     monkeypatch.delenv("WARPMILL_GPU_ENGINE", raising=False)
     sims = []
@@ -174,7 +174,7 @@ def test_cuda_lane_sum_gives_the_lane_parts_run(dim, caps, events, blocks, monke
         sim.set_omega(s.omega())
         sim.step(2000)
         sims.append(sim)
-    assert sims[1].launch_blocks == launch_blocks(blocks)
+    assert sims[1].launch_blocks == {**(CAPPED_BLOCKS if caps else {}), **launch_blocks(blocks)}
     assert sims[0].n_rebuilds > 1
     assert_same_run(*sims)
 
