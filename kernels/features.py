@@ -48,6 +48,12 @@ class Features:
     (less memory traffic: written once, read once).  The sums are added in the order the step
     adds L parts, so the run is bit for bit the one without it.  The CPU (no warps) ignores it."""
 
+    liner_pass: bool = False
+    """On a GPU: the liner contacts of the balls near the liner in a pass of their own before
+    the step kernel (``step.make_liner_pass``), which gives those balls their whole forces, so
+    the step kernel, built without the liner's code, needs far fewer registers (3D: 40 against
+    254).  The run is the fused step's bit for bit.  Not with a half list (the CPU's default)."""
+
     register_caps: bool = False
     """On a GPU, a grid of many balls: the step and row-pass kernels compiled under a register
     cap, so more threads fit a multiprocessor (``kernels/launch_shape.py``;
@@ -89,6 +95,8 @@ class Features:
             parts.append(f"rows-{self.row_lanes}")
         if self.lane_sum:
             parts.append("lane-sum")
+        if self.liner_pass:
+            parts.append("liner-pass")
         if not self.ball_ball:
             parts.append("no-ball-ball")
         if self.register_caps:

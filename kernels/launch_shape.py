@@ -27,7 +27,7 @@ batches (14 184 and 1 584 balls) x1.04 with the step capped alone.  Hence the ca
 
 import os
 
-REGISTER_CAPS = {"step": 128, "rows": 64, "build": 0}
+REGISTER_CAPS = {"step": 128, "rows": 64, "build": 0, "liner": 128, "bulk": 64}
 """Registers a thread of each kernel for a GPU grid of many balls (0: no cap): the step at 128
 (2 blocks of 256 threads a multiprocessor, against one at the 2D step's 167 or the 3D step's
 254), the row pass at 64 (4 blocks, against 3 at its 68).  The rebuild's kernel takes 38."""
@@ -63,7 +63,7 @@ with rows 128 505.9, step 64 510.3); the batch of 2 560 2D mills, step 128, 345.
 the study's small batches (uncapped) not faster (2d 10 mm, step 128: 16.9 against 16.6)."""
 
 BLOCK_ENV = "WARPMILL_CUDA_BLOCKS"
-BLOCK_KERNELS = ("rows", "pairs", "step")
+BLOCK_KERNELS = ("rows", "pairs", "liner", "step")
 """The launches of a step whose threads a block ``BLOCK_ENV`` may set."""
 
 

@@ -31,7 +31,8 @@ def make_step_kernel(feat: Features):
 
 @functools.cache
 def make_step_funcs(feat: Features):
-    """(step kernel, step_ball): the kernel over a range of balls and the one-ball step it runs."""
+    """(step kernel, step_ball, liner pass): the kernel over a range of balls, the one-ball step
+    it runs, and the liner pass that runs before it with ``Features.liner_pass``."""
     float_t = feat.float_t
     vec3 = feat.vec3
     integrate, predict = make_integrator(feat)
@@ -39,6 +40,8 @@ def make_step_funcs(feat: Features):
     liner_rotation, _set_rotation = make_liner_rotation(feat)
 
     T = make_types(feat)
+    has_liner = feat.shell or feat.segments or feat.endwalls
+    vec4 = wp.types.vector(4, dtype=float_t)
 
     @wp.func
     def near_liner(i: int, w: int, xi: vec3, ri: float_t, model: T.Model, walls: T.WallContacts) -> bool:
@@ -65,34 +68,10 @@ def make_step_funcs(feat: Features):
         return False
 
     @wp.func
-    def step_ball(
-        i: int,
-        flag_slot: int,
-        step_index: int,
-        half_skin: float_t,
-        model: T.Model,
-        state_in: T.State,
-        nlist: T.NeighborList,
-        walls: T.WallContacts,
-        acc_out: T.Accumulators,
-        state_out: T.State,
-        sums: T.PairSums,
-    ):
-        """One step of ball i: its contacts, its integration, its accumulators and rebuild test."""
-        dt = model.dt
-        w = model.ball_world[i]
-        xi = state_in.x[i]
-        vi = state_in.v[i]
-        wi = state_in.w[i]
-        ri = model.radius[i]
-        mi = model.mass[i]
-        period = model.world_length[w]
-        t_now = wp.float64(dt) * wp.float64(step_index)
-        omega = float_t(model.world_omega[w])
-
-        # contact velocities: the integrator's prediction, written by the last step
-        vc = state_in.vc[i]
-        wc = state_in.wc[i]
+    def row_forces(i: int, w: int, xi: vec3, vc: vec3, wc: vec3, ri: float_t, mi: float_t, period: float_t,
+                   flag_slot: int, t_now: wp.float64, model: T.Model, state_in: T.State, nlist: T.NeighborList,
+                   acc_out: T.Accumulators, sums: T.PairSums) -> f.Accum:
+        """Gravity and ball i's ball-ball contacts (its contact velocities ``vc``, ``wc``)."""
         acc = f.new_accum(model.gravity * mi)
         if wp.static(feat.ball_ball and feat.half_list):
             # a half list's pair pass added this ball's pairs up in 2 parts, cleared here for
@@ -127,13 +106,71 @@ def make_step_funcs(feat: Features):
         if wp.static(feat.ball_ball and not feat.half_list and feat.row_lanes == 0):
             acc = f.ball_ball(i, w, xi, vc, wc, ri, mi, period, model.material[w * 2 + PAIR_BALL_BALL], model,
                               state_in, nlist, acc_out, flag_slot, t_now, acc)
-        if wp.static(feat.shell or feat.segments or feat.endwalls):
-            if near_liner(i, w, xi, ri, model, walls):
-                acc = f.ball_liner(i, w, xi, vc, wc, ri, mi, state_in.liner_cs[w], omega,
-                                   model.material[w * 2 + PAIR_BALL_LINER], model, walls, acc_out, flag_slot, t_now, acc)
+        return acc
 
-        x_new, v_new, w_new = integrate(xi, vi, wi, acc.force, acc.torque, model.inv_mass[i],
-                                        model.inv_inertia[i], dt, period)
+    @wp.func
+    def all_forces(i: int, flag_slot: int, t_now: wp.float64, model: T.Model, state_in: T.State,
+                   nlist: T.NeighborList, walls: T.WallContacts, acc_out: T.Accumulators, sums: T.PairSums) -> f.Accum:
+        """Ball i's forces: gravity, its ball-ball contacts and, near the liner, its liner contacts."""
+        w = model.ball_world[i]
+        xi = state_in.x[i]
+        ri = model.radius[i]
+        mi = model.mass[i]
+        vc = state_in.vc[i]
+        wc = state_in.wc[i]
+        acc = row_forces(i, w, xi, vc, wc, ri, mi, model.world_length[w], flag_slot, t_now, model, state_in, nlist,
+                         acc_out, sums)
+        if wp.static(has_liner):
+            if near_liner(i, w, xi, ri, model, walls):
+                acc = f.ball_liner(i, w, xi, vc, wc, ri, mi, state_in.liner_cs[w], float_t(model.world_omega[w]),
+                                   model.material[w * 2 + PAIR_BALL_LINER], model, walls, acc_out, flag_slot, t_now,
+                                   acc)
+        return acc
+
+    @wp.func
+    def bulk_forces(i: int, step_index: int, flag_slot: int, t_now: wp.float64, model: T.Model, state_in: T.State,
+                    nlist: T.NeighborList, walls: T.WallContacts, acc_out: T.Accumulators, sums: T.PairSums) -> f.Accum:
+        """Ball i's forces in a step kernel after a liner pass: those the pass gave it this step
+        (a ball near the liner), else gravity and its ball-ball contacts, without the liner's code."""
+        if walls.pass_step[i] == step_index:
+            acc = f.new_accum(walls.pass_force[i])
+            acc.torque = walls.pass_torque[i]
+            e = walls.pass_energy[i]
+            acc.diss_n = e[0]
+            acc.diss_t = e[1]
+            acc.energy = e[2]
+            acc.liner_torque = e[3]
+            return acc
+        w = model.ball_world[i]
+        return row_forces(i, w, state_in.x[i], state_in.vc[i], state_in.wc[i], model.radius[i], model.mass[i],
+                          model.world_length[w], flag_slot, t_now, model, state_in, nlist, acc_out, sums)
+
+    @wp.func
+    def step_ball(
+        i: int,
+        flag_slot: int,
+        step_index: int,
+        half_skin: float_t,
+        model: T.Model,
+        state_in: T.State,
+        nlist: T.NeighborList,
+        walls: T.WallContacts,
+        acc_out: T.Accumulators,
+        state_out: T.State,
+        sums: T.PairSums,
+    ):
+        """One step of ball i: its contacts, its integration, its accumulators and rebuild test."""
+        dt = model.dt
+        t_now = wp.float64(dt) * wp.float64(step_index)
+        # the contacts see the contact velocities: the integrator's prediction, written by the last step
+        if wp.static(feat.liner_pass):
+            acc = bulk_forces(i, step_index, flag_slot, t_now, model, state_in, nlist, walls, acc_out, sums)
+        else:
+            acc = all_forces(i, flag_slot, t_now, model, state_in, nlist, walls, acc_out, sums)
+        w = model.ball_world[i]
+        period = model.world_length[w]
+        x_new, v_new, w_new = integrate(state_in.x[i], state_in.v[i], state_in.w[i], acc.force, acc.torque,
+                                        model.inv_mass[i], model.inv_inertia[i], dt, period)
         state_out.x[i] = x_new
         state_out.v[i] = v_new
         state_out.w[i] = w_new
@@ -161,7 +198,7 @@ def make_step_funcs(feat: Features):
         if wp.dot(moved, moved) > half_skin * half_skin:
             acc_out.move_flag[flag_slot] = 1
 
-    @wp.kernel(**kernel_options("step", feat.register_caps))
+    @wp.kernel(**kernel_options("bulk" if feat.liner_pass else "step", feat.register_caps))
     def step(
         offset: int,
         flag_slot: int,
@@ -177,5 +214,35 @@ def make_step_funcs(feat: Features):
         step_ball(wp.tid() + offset, flag_slot, state_in.clock[0], half_skin, model, state_in, nlist, walls, acc_out,
                   state_out, sums)
 
-    return step, step_ball
+    @wp.kernel(**kernel_options("liner", feat.register_caps))
+    def liner_pass(
+        offset: int,
+        flag_slot: int,
+        model: T.Model,
+        state_in: T.State,
+        nlist: T.NeighborList,
+        walls: T.WallContacts,
+        acc_out: T.Accumulators,
+        sums: T.PairSums,
+    ):
+        """The forces of the balls near the liner (``Features.liner_pass``), the fused step's
+        ``all_forces``, handed to the step kernel with the step's index; the others return at once."""
+        i = wp.tid() + offset
+        w = model.ball_world[i]
+        if near_liner(i, w, state_in.x[i], model.radius[i], model, walls):
+            step_index = state_in.clock[0]
+            acc = all_forces(i, flag_slot, wp.float64(model.dt) * wp.float64(step_index), model, state_in, nlist,
+                             walls, acc_out, sums)
+            walls.pass_force[i] = acc.force
+            walls.pass_torque[i] = acc.torque
+            walls.pass_energy[i] = vec4(acc.diss_n, acc.diss_t, acc.energy, acc.liner_torque)
+            walls.pass_step[i] = step_index
+
+    return step, step_ball, liner_pass
+
+
+@functools.cache
+def make_liner_pass(feat: Features):
+    """The liner pass kernel of ``Features.liner_pass`` (None for a scene without a liner)."""
+    return make_step_funcs(feat)[2] if (feat.shell or feat.segments or feat.endwalls) else None
 

@@ -78,7 +78,7 @@ def make_thread_step_kernel(feat: Features):
     float_t = feat.float_t
     T = make_types(feat)
     _pairs, pair_ball = make_pair_pass(feat)
-    _step, step_ball = make_step_funcs(feat)
+    _step, step_ball, _liner = make_step_funcs(feat)
 
     @wp.func
     def one_step(

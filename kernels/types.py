@@ -31,6 +31,7 @@ class Types(NamedTuple):
 def make_types(feat: Features) -> Types:
     float_t = feat.float_t
     vec3 = feat.vec3
+    vec4 = wp.types.vector(4, dtype=float_t)
 
     @wp.struct
     class Material:
@@ -166,6 +167,16 @@ def make_types(feat: Features) -> Types:
         held: wp.array(dtype=int)
         """The slots each ball holds, one bit a slot (bit k: ``wall_id[i, k]`` >= 0), (n,): written
         by its liner visit, so a ball holding none (most) need not read its slots to know it."""
+        pass_step: wp.array(dtype=int)
+        """The step at which the liner pass (``Features.liner_pass``) last gave ball i its forces,
+        (n,) (-1: never; (1,) without the pass): the step kernel takes them where it is this step."""
+        pass_force: wp.array(dtype=vec3)
+        """The liner pass's total force on ball i [N] (gravity, ball-ball and liner), (n,)."""
+        pass_torque: wp.array(dtype=vec3)
+        """The liner pass's torque about ball i's centre [N m], (n,)."""
+        pass_energy: wp.array(dtype=vec4)
+        """The liner pass's (normal and tangential dissipation, elastic energy [J], axial torque
+        of the liner's forces [N m]) of ball i, (n,)."""
 
     @wp.struct
     class Accumulators:

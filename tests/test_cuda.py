@@ -179,6 +179,28 @@ def test_cuda_lane_sum_gives_the_lane_parts_run(dim, caps, events, blocks, monke
     assert_same_run(*sims)
 
 
+@pytest.mark.parametrize("dim,pair_list,caps", [("2d", "full", True), ("2d", "lanes", False), ("slab", "lanes", False),
+                                               ("3d", "lanes", True)])
+def test_cuda_liner_pass_gives_the_fused_step(dim, pair_list, caps, monkeypatch):
+    """On the GPU, in the device loop's graphs: the balls near the liner given their forces by the
+    liner pass, the rest by a step kernel without the liner's code, the fused step's run bit
+    for bit (events on, capped and uncapped kernels)."""
+    from helpers import assert_same_run
+
+    monkeypatch.delenv("WARPMILL_GPU_ENGINE", raising=False)
+    sims = []
+    for lp in (False, True):
+        s = scene(dim, **{"run.device": "cuda:0", "mill.speed_percent_critical": 80.0, "run.events": True})
+        sim = Simulation(s, pair_list=pair_list, register_caps=caps, liner_pass=lp)
+        assert sim.features.liner_pass == lp
+        sim.step(1000)
+        sim.set_omega(s.omega())
+        sim.step(2000)
+        sims.append(sim)
+    assert sims[0].n_rebuilds > 1 and sims[1].graph_steps > 0
+    assert_same_run(*sims)
+
+
 def test_cuda_lane_sum_by_default_without_events(monkeypatch):
     """A GPU's row pass over lanes adds up through shuffles by default, not where events are logged."""
     monkeypatch.delenv("WARPMILL_GPU_ENGINE", raising=False)

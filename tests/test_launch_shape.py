@@ -57,7 +57,7 @@ def test_register_caps_from_the_environment(monkeypatch):
     assert launch_shape.cap_of("rows", True) == 0
     assert launch_shape.cap_of("build", True) == launch_shape.REGISTER_CAPS["build"]
     assert launch_shape.kernel_options("rows", True) == {"module": "unique"}
-    for bad, msg in (("walls=128", "kernel 'walls': allowed step, rows, build"),
+    for bad, msg in (("walls=128", "kernel 'walls': allowed step, rows, build, liner, bulk"),
                      ("rows=300", r"rows register cap = 300: allowed 0 \(none\) or \[24, 255\]"),
                      ("step=8", "step register cap = 8"),
                      ("step=128:64", "expected name=REGISTERS")):
@@ -73,7 +73,7 @@ def test_launch_blocks_from_the_environment(monkeypatch):
     assert launch_shape.launch_blocks() == {}
     monkeypatch.setenv(launch_shape.BLOCK_ENV, "rows=128, step=64")
     assert launch_shape.launch_blocks() == {"rows": 128, "step": 64}
-    for bad, msg in (("walls=128", "launch 'walls': allowed rows, pairs, step"),
+    for bad, msg in (("walls=128", "launch 'walls': allowed rows, pairs, liner, step"),
                      ("rows=100", r"rows threads a block = 100: allowed a multiple of 32 in \[32, 1024\]"),
                      ("step=2048", "step threads a block = 2048"),
                      ("step=0", "step threads a block = 0"),

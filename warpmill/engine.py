@@ -22,7 +22,7 @@ from warpmill.kernels.features import Features
 from warpmill.kernels.launch_shape import CAPPED_BLOCKS, launch_blocks
 from warpmill.kernels.loop import LOOP_CONTROL
 from warpmill.kernels.neighbors import make_neighbor_kernels, make_pair_split
-from warpmill.kernels.step import make_step_kernel
+from warpmill.kernels.step import make_liner_pass, make_step_kernel
 from warpmill.kernels.two_threads import STEPS_PER_LAUNCH, make_thread_step_kernel
 from warpmill.kernels.types import make_types
 from warpmill.kernels.walls import make_liner_rotation
@@ -33,7 +33,8 @@ from .event_log import EventLog
 from .threads import Split
 from .model import Model, build_model, neighbor_build, per_world, rows_of_three
 from .flags import DRAIN_EVERY, LOOP_STEPS, FlagLooks
-from .gpu_defaults import GPU_DEFAULTS, gpu_engine_defaults, gpu_lane_sum, gpu_pair_list, gpu_register_caps
+from .gpu_defaults import (GPU_DEFAULTS, gpu_engine_defaults, gpu_lane_sum, gpu_liner_pass, gpu_pair_list,
+                           gpu_register_caps)
 from .launches import Launches
 from .rebuild import Rebuilds, make_cell_grid
 from .readout import ReadOut
@@ -101,8 +102,12 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
     ``GPU_CAPPED_MIN_BALLS`` balls up; the CPU ignores it), ``lane_sum`` (a GPU's row pass
     adds its lanes' sums through warp shuffles, ``Features.lane_sum``: the same run bit for bit
     with less traffic; default ``GPU_DEFAULTS["lane_sum"]``; the CPU and the other pair lists
-    ignore it).  The GPU's defaults (``warpmill/gpu_defaults.py``, measured) of the last five
-    can be set by the environment (``GPU_ENGINE_ENV``).
+    ignore it), ``liner_pass`` (a GPU gives the balls near the liner their forces in a pass of
+    their own before the step, ``Features.liner_pass``: the same run bit for bit, a step kernel
+    of fewer registers; default ``gpu_liner_pass``, off on the CPU, where it runs when asked
+    with a full list or lanes; a half list ignores it).  The GPU's defaults
+    (``warpmill/gpu_defaults.py``, measured) of the last six can be set by the environment
+    (``GPU_ENGINE_ENV``).
 
     ``warpmill.Simulation`` is this class.  Build the engine, step it yourself, read the
     state as numpy arrays (``warpmill.run`` does this with sampling, frames and the power
@@ -145,6 +150,7 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         loop_steps: int | None = None,
         register_caps: bool | None = None,
         lane_sum: bool | None = None,
+        liner_pass: bool | None = None,
     ):
         init_warp()
         self.model: Model = build_model(scenes, positions, diameters)
@@ -188,6 +194,14 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
             lane_sum = gpu_lane_sum(env, m.features.events)
         # a warp's shuffles add the lanes' sums: a GPU's row pass only (the CPU has no warps)
         off["lane_sum"] = bool(lane_sum) and not self.device.is_cpu and pair_list == "lanes"
+        if liner_pass is None:
+            liner_pass = False if self.device.is_cpu else gpu_liner_pass(m.n_balls, env)
+        f0 = m.features
+        has_liner = "liner" not in compile_out and (f0.shell or f0.segments or f0.endwalls)
+        # a pass of its own for the liner's contacts (a GPU's, to keep the step kernel's registers
+        # few; on the CPU when asked, as its oracle): not with a half list, whose CPU launches of
+        # several steps (kernels/two_threads.py) have no place for it
+        off["liner_pass"] = bool(liner_pass) and has_liner and pair_list != "half"
         self.features: Features = dataclasses.replace(m.features, **off)
         self.float_t = self.features.float_t
         self.vec3 = self.features.vec3
@@ -249,7 +263,7 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         """How the per-ball tables (list rows, liner slots) are stored: row by row, or column by
         column (a GPU's threads then read them coalesced; ``state._table``)."""
         cols = list_layout == "columns"
-        self.walls = st.new_wall_contacts(T, v3, n, self.n_slots, ev, dev, cols)
+        self.walls = st.new_wall_contacts(T, v3, n, self.n_slots, ev, dev, cols, self.features.liner_pass)
         """Liner contact slots and the positions of the last list build (WallContacts)."""
         self.nbr_cap = nbr_capacity or st.NEIGHBOR_CAPACITY[self.features.dim]
         self.lists = [st.new_neighbor_list(T, v3, n, self.nbr_cap, ev, dev, cols) for _ in range(2)]
@@ -279,6 +293,8 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         self.grid_pts = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.k_grid_points, self.k_build_grid, self.k_build_brute = make_neighbor_kernels(self.features)
         self.k_step = make_step_kernel(self.features)
+        self.k_liner = make_liner_pass(self.features) if self.features.liner_pass else None
+        """The liner pass (``Features.liner_pass``): the forces of the balls near the liner, before the step."""
         self.k_pairs = make_pair_kernel(self.features) if (self.half_list and self.features.ball_ball) else None
         self.k_rows = make_row_pass(self.features) if (self.features.row_lanes and self.features.ball_ball) else None
         """The row pass of a full list split over lanes (``pair_list="lanes"``), before each step."""
@@ -396,6 +412,7 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         self.set_omega(omega)
         self.step_index = 0
         self.state.clock.zero_()  # the step index lives in the State (kernels/types.py)
+        self.walls.pass_step.fill_(-1)  # the liner pass's marks name steps of the old count
         self.theta0_np = theta0
         self.dmodel.world_theta0.assign(theta0)
         self.rotate_liners()
@@ -451,6 +468,8 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
                     self.launch_counts["pairs"] += k
                 if self.k_rows is not None:
                     self.launch_counts["rows"] += k
+                if self.k_liner is not None:
+                    self.launch_counts["liner"] += k
                 self.graph_replays += 1
                 self.graph_steps += k
                 if k % 2:
@@ -470,6 +489,8 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
                 else:
                     if self.k_rows is not None:
                         self._rows_launch(lst)
+                    if self.k_liner is not None:
+                        self._liner_launch(lst)
                     if self.k_pairs is not None:
                         self.split.run(lambda off, cnt, slot: self._pair_launch(lst, off, cnt, slot), self.k_pairs,
                                        at=self.pair_at)

@@ -9,12 +9,13 @@ import os
 GPU_ENGINE_ENV = "WARPMILL_GPU_ENGINE"
 """Environment variable with the GPU's engine defaults, for timing them in whole runs and sweeps
 without a code change: comma-separated ``pair_list=full|lanes``, ``device_loop=0|1``,
-``list_layout=rows|columns``, ``loop_steps=2|4|8``, ``register_caps=0|1``, ``lane_sum=0|1`` (what a Simulation on a
+``list_layout=rows|columns``, ``loop_steps=2|4|8``, ``register_caps=0|1``, ``lane_sum=0|1``, ``liner_pass=0|1`` (what a Simulation on a
 CUDA device takes when the caller passes None; the CPU ignores it)."""
 GPU_ENGINE_CHOICES = {"pair_list": ("full", "lanes"), "device_loop": ("0", "1"), "list_layout": ("rows", "columns"),
-                      "loop_steps": ("2", "4", "8"), "register_caps": ("0", "1"), "lane_sum": ("0", "1")}
+                      "loop_steps": ("2", "4", "8"), "register_caps": ("0", "1"), "lane_sum": ("0", "1"),
+                      "liner_pass": ("0", "1")}
 _PARSE = {"device_loop": lambda v: v == "1", "loop_steps": int, "register_caps": lambda v: v == "1",
-          "lane_sum": lambda v: v == "1"}
+          "lane_sum": lambda v: v == "1", "liner_pass": lambda v: v == "1"}
 """How a value of ``GPU_ENGINE_ENV`` becomes the keyword's (the others stay strings)."""
 GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows", "lane_sum": True}
 """The GPU's engine defaults, from ``benchmarks/gpu_lanes.py`` on an H200 (2026-12-20,
@@ -73,6 +74,18 @@ def gpu_lane_sum(env: dict, events: bool) -> bool:
     if "lane_sum" in env:
         return env["lane_sum"]
     return GPU_DEFAULTS["lane_sum"] and not events
+
+
+GPU_LINER_PASS_MIN_BALLS = 10**9
+"""A GPU gives the balls near the liner their forces in a pass of their own (``Features.liner_pass``)
+for a batch of this many balls or more (not yet measured faster: off)."""
+
+
+def gpu_liner_pass(n_balls: int, env: dict) -> bool:
+    """Whether a GPU batch of ``n_balls`` balls runs the liner pass (``GPU_ENGINE_ENV`` first)."""
+    if "liner_pass" in env:
+        return env["liner_pass"]
+    return n_balls >= GPU_LINER_PASS_MIN_BALLS
 
 
 def gpu_engine_defaults() -> dict:

@@ -131,6 +131,14 @@ class Launches:
         self._recorded("rows", self.k_rows, self._rows_inputs(lst, self.state), ("rows", id(self.state), lst),
                        0, self.features.row_lanes * self.n_active)
 
+    def _liner_launch(self, lst: int):
+        """The liner pass (``Features.liner_pass``) over the active balls, from the current State."""
+        self._recorded("liner", self.k_liner, self._liner_inputs(lst, self.state), ("liner", id(self.state), lst),
+                       0, self.n_active)
+
+    def _liner_inputs(self, lst, s_in):
+        return [0, 0, self.dmodel, s_in, self.lists[lst], self.walls, self.acc, self.sums]
+
     def _rows_inputs(self, lst, s_in):
         return [0, 0, self.dmodel, s_in, self.lists[lst], self.acc, self.sums]
 
@@ -243,7 +251,8 @@ class Launches:
                     a, b = b, a
                 if k % 2:
                     self.state, self.state_next = self.state_next, self.state
-            for name, kern in (("step", self.k_step), ("rows", self.k_rows), ("pairs", self.k_pairs)):
+            for name, kern in (("step", self.k_step), ("rows", self.k_rows), ("pairs", self.k_pairs),
+                               ("liner", self.k_liner)):
                 if kern is not None:
                     self.launch_counts[name] += k
             done += k
@@ -255,7 +264,8 @@ class Launches:
 
     def _launch_step(self, s_in, s_out):
         """The launches of one step from State ``s_in`` to ``s_out`` over the active balls (the
-        row or pair pass, then the step kernel), as the graphs and the device loop record them."""
+        row or pair pass, the liner pass, then the step kernel), as the graphs and the device loop
+        record them."""
         n = self.n_active
         blocks = self.launch_blocks
         if self.k_rows is not None:
@@ -264,6 +274,9 @@ class Launches:
         if self.k_pairs is not None:
             wp.launch(self.k_pairs, dim=n, device=self.device, block_dim=blocks.get("pairs", self.block_dim),
                       inputs=self._pair_inputs(self.nlist, 0, 0, s_in))
+        if self.k_liner is not None:
+            wp.launch(self.k_liner, dim=n, device=self.device, block_dim=blocks.get("liner", self.block_dim),
+                      inputs=self._liner_inputs(self.nlist, s_in))
         wp.launch(self.k_step, dim=n, device=self.device, block_dim=blocks.get("step", self.block_dim),
                   inputs=self._step_inputs(self.nlist, 0, 0, s_in, s_out))
 

@@ -88,6 +88,8 @@ class ReadOut:
         slots = self.n_slots * (4 + spring) if self.features.liner_slots else 0
         read = state + model + 3 * 8 + slots + v3 + entries * (4 + spring)  # + x_build
         write = state + acc + slots + entries * spring
+        if self.features.liner_pass:  # the step reads the liner pass's mark of each ball
+            read += 4
         if self.half_list:  # the pair sums (two parts): written by the pair pass, read and cleared by the step
             read += 2 * 3 * v3
             write += 2 * 2 * 3 * v3
@@ -222,6 +224,9 @@ class ReadOut:
         if self.k_pairs is not None:
             inputs = self._pair_inputs(lst, 0, 0, self.state)
             times["pairs"] = best(lambda: wp.launch(self.k_pairs, dim=n, device=self.device, inputs=inputs), repeats)
+        if self.k_liner is not None:
+            inputs = self._liner_inputs(lst, self.state)
+            times["liner"] = best(lambda: wp.launch(self.k_liner, dim=n, device=self.device, inputs=inputs), repeats)
         if self.k_rows is not None:
             inputs = self._rows_inputs(lst, self.state)
             dim = self.features.row_lanes * n

@@ -96,9 +96,17 @@ def grow_neighbor_list(lst, cap: int, vec3, events: bool):
         lst.events = _padded(lst.events, cap, closed, EventState)
 
 
-def new_wall_contacts(T: Types, vec3, n: int, slots: int, events: bool, device, columns: bool = False):
-    """The liner contact slots of n balls (``columns``: stored column by column, ``_table``)."""
+def new_wall_contacts(T: Types, vec3, n: int, slots: int, events: bool, device, columns: bool = False,
+                      liner_pass: bool = False):
+    """The liner contact slots of n balls (``columns``: stored column by column, ``_table``), and
+    the forces a liner pass hands the step (``liner_pass``; else (1,), never read)."""
     walls = T.WallContacts()
+    m = n if liner_pass else 1
+    vec4 = wp.types.vector(4, dtype=vec3._wp_scalar_type_)
+    walls.pass_step = wp.full(m, -1, dtype=wp.int32, device=device)
+    walls.pass_force = wp.zeros(m, dtype=vec3, device=device)
+    walls.pass_torque = wp.zeros(m, dtype=vec3, device=device)
+    walls.pass_energy = wp.zeros(m, dtype=vec4, device=device)
     walls.wall_id = _table(np.full((n, slots), -1, np.int32), wp.int32, device, columns)
     walls.wall_hist = _table(np.zeros((n, slots, 3), _np_float(vec3)), vec3, device, columns)
     walls.events = _closed_events((n, slots) if events else (1, 1), device, columns and events)
