@@ -41,7 +41,8 @@ def rebuild_kernels():
     """Forget the kernels built so far, so the next Simulation builds them for the environment's shapes."""
     from warpmill.kernels import ball_ball, neighbors, step
 
-    for f in (step.make_step_funcs, step.make_step_kernel, ball_ball.make_row_pass, neighbors.make_neighbor_kernels):
+    for f in (step.make_step_funcs, step.make_step_kernel, step.make_liner_pass, ball_ball.make_row_pass,
+              neighbors.make_neighbor_kernels):
         f.cache_clear()
 
 

@@ -78,7 +78,12 @@ def gpu_lane_sum(env: dict, events: bool) -> bool:
 
 GPU_LINER_PASS_MIN_BALLS = 10**9
 """A GPU gives the balls near the liner their forces in a pass of their own (``Features.liner_pass``)
-for a batch of this many balls or more (not yet measured faster: off)."""
+for a batch of this many balls or more: none, as measured.  On one H100 (2026-12-25,
+``benchmarks/results_h100_gpu_liner_pass_2026-12-25.log``) the 3D mill of 998 844 balls at start-up
+took 509.8 us a step with the pass (capped at 128 registers) and 537.2 uncapped, against 496.4
+fused: the pass runs over every ball and most return after the near-liner test, which at the
+pass's registers costs more than the step kernel's fewer registers save.  A pass over a compact
+list of the balls that can reach the liner before the next rebuild is the untried next step."""
 
 
 def gpu_liner_pass(n_balls: int, env: dict) -> bool:
