@@ -36,24 +36,32 @@ REGISTER_RANGE = (24, 255)
 ENV = "WARPMILL_CUDA_KERNELS"
 
 
+def _entries(var: str, text: str, names, what: str, unit: str):
+    """The ``name=INTEGER`` entries of environment variable ``var``'s value ``text`` (comma
+    separated), each name one of ``names`` (a ``what``), as (name, value) pairs (checked)."""
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        name, eq, spec = item.partition("=")
+        name = name.strip()
+        if eq and name not in names:
+            raise ValueError(f"{var}: {what} {name!r}: allowed {', '.join(names)}")
+        try:
+            value = int(spec) if eq else None
+        except ValueError:
+            value = None
+        if value is None:
+            raise ValueError(f"{var}: {item!r}: expected name={unit}")
+        yield name, value
+
+
 def parse_caps(text: str) -> dict:
     """``WARPMILL_CUDA_KERNELS``'s value as {name: register cap} (checked)."""
     out = {}
-    for item in filter(None, (s.strip() for s in text.split(","))):
-        name, _, spec = item.partition("=")
-        name = name.strip()
-        if name not in REGISTER_CAPS:
-            raise ValueError(f"{ENV}: kernel {name!r}: allowed {', '.join(REGISTER_CAPS)}")
-        try:
-            regs = int(spec)
-        except ValueError:
-            raise ValueError(f"{ENV}: {item!r}: expected name=REGISTERS") from None
+    for name, regs in _entries(ENV, text, REGISTER_CAPS, "kernel", "REGISTERS"):
         if regs and not REGISTER_RANGE[0] <= regs <= REGISTER_RANGE[1]:
             raise ValueError(f"{ENV}: {name} register cap = {regs}: allowed 0 (none) or "
                              f"[{REGISTER_RANGE[0]}, {REGISTER_RANGE[1]}]")
         out[name] = regs
     return out
-
 
 CAPPED_BLOCKS = {"step": 128, "rows": 64}
 """Threads a block of the capped kernels' launches (Warp's 256 otherwise).  On one H100
@@ -72,22 +80,11 @@ def launch_blocks(text: str | None = None) -> dict:
     whole number of warps, 32 to 1024; a row pass over lanes needs whole rows in a warp)."""
     text = os.environ.get(BLOCK_ENV, "") if text is None else text
     out = {}
-    for item in filter(None, (s.strip() for s in text.split(","))):
-        name, eq, spec = item.partition("=")
-        name = name.strip()
-        if not eq:
-            raise ValueError(f"{BLOCK_ENV}: {item!r}: expected name=THREADS")
-        if name not in BLOCK_KERNELS:
-            raise ValueError(f"{BLOCK_ENV}: launch {name!r}: allowed {', '.join(BLOCK_KERNELS)}")
-        try:
-            threads = int(spec)
-        except ValueError:
-            raise ValueError(f"{BLOCK_ENV}: {item!r}: expected name=THREADS") from None
+    for name, threads in _entries(BLOCK_ENV, text, BLOCK_KERNELS, "launch", "THREADS"):
         if not (32 <= threads <= 1024 and threads % 32 == 0):
             raise ValueError(f"{BLOCK_ENV}: {name} threads a block = {threads}: allowed a multiple of 32 in [32, 1024]")
         out[name] = threads
     return out
-
 
 def cap_of(name: str, capped: bool = False) -> int:
     """The register cap of kernel ``name`` (0: none), the environment's if it names it."""
