@@ -206,14 +206,15 @@ def make_types(feat: Features) -> Types:
         ``Model.pair_part[i]`` = p.  A CPU thread runs the balls of one part, so two threads
         never write one element, and the sums, each in the order of i, added part 0 then
         part 1, do not depend on the number of threads.  The step reads them and sets them
-        back to zero."""
+        back to zero.  A full list's row pass over L lanes writes L parts (one with
+        ``Features.lane_sum``), rewritten every step; ``Features.sum_parts`` is the count."""
 
         force: wp.array2d(dtype=vec3)
-        """Contact force [N], (2, n)."""
+        """Contact force [N], (parts, n)."""
         torque: wp.array2d(dtype=vec3)
-        """Contact torque about the ball's centre [N m], (2, n)."""
+        """Contact torque about the ball's centre [N m], (parts, n)."""
         energy: wp.array2d(dtype=vec3)
         """(normal dissipation, tangential dissipation, elastic energy) [J], each pair half on
-        each side, (2, n)."""
+        each side, (parts, n)."""
 
     return Types(Material, Model, State, NeighborList, WallContacts, Accumulators, PairSums)
