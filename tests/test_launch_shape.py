@@ -129,3 +129,33 @@ def test_capped_blocks_are_whole_rows_of_warps():
     row's 4 lanes share one)."""
     text = ",".join(f"{k}={v}" for k, v in launch_shape.CAPPED_BLOCKS.items())
     assert launch_shape.launch_blocks(text) == launch_shape.CAPPED_BLOCKS
+
+
+def _ptx(kernel, tmp_path) -> str:
+    """The kernel's CUDA module as PTX for sm_90, from Warp's bundled NVRTC (no GPU or driver)."""
+    import warp as wp
+
+    from warpmill.device import init_warp
+
+    init_warp()
+    runtime = wp._src.context.runtime
+    if not (getattr(runtime, "is_cuda_enabled", False) and 90 in (getattr(runtime, "nvrtc_supported_archs", None) or ())):
+        pytest.skip("this Warp build has no NVRTC for sm_90")
+    paths = wp.compile_aot_module(kernel.module, arch=90, module_dir=str(tmp_path / kernel.key), use_ptx=True)
+    return "\n".join(open(p).read() for p in paths)
+
+
+def test_cuda_modules_compile_without_a_gpu(tmp_path):
+    """The GPU-only code compiles for CUDA here, where no test can run it: the lane sum's warp
+    shuffles (a native CUDA snippet the CPU never builds) are in its row pass and not in the
+    4-part one; the caps reach the PTX as .maxnreg; the liner pass and the step after it build."""
+    from warpmill.kernels.step import make_liner_pass
+
+    base = Features(dim=2, row_lanes=4, register_caps=True)
+    summed = _ptx(make_row_pass(dataclasses.replace(base, lane_sum=True)), tmp_path)
+    assert summed.count("shfl.sync") >= 27  # 9 floats from each of 3 other lanes
+    assert ".maxnreg 64" in summed
+    assert "shfl.sync" not in _ptx(make_row_pass(base), tmp_path)
+    split = Features(dim=2, liner_pass=True, register_caps=True)
+    assert f".maxnreg {launch_shape.REGISTER_CAPS['bulk']}" in _ptx(make_step_kernel(split), tmp_path)
+    assert f".maxnreg {launch_shape.REGISTER_CAPS['liner']}" in _ptx(make_liner_pass(split), tmp_path)
