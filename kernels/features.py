@@ -51,8 +51,9 @@ class Features:
     liner_pass: bool = False
     """On a GPU: the liner contacts of the balls near the liner in a pass of their own before
     the step kernel (``step.make_liner_pass``), which gives those balls their whole forces, so
-    the step kernel, built without the liner's code, needs far fewer registers (3D: 40 against
-    254).  The run is the fused step's bit for bit.  Not with a half list (the CPU's default)."""
+    the step kernel, built without the liner's code, needs far fewer registers (3D: 48 against
+    228, ptxas).  The run is the fused step's bit for bit.  Not with a half list (the CPU's
+    default).  Measured slower on a GPU, so off by default (``warpmill.gpu_defaults``)."""
 
     register_caps: bool = False
     """On a GPU, a grid of many balls: the step and row-pass kernels compiled under a register
@@ -63,6 +64,11 @@ class Features:
     def liner_slots(self) -> bool:
         """Liner contacts need per-ball slots keyed by element (history or events)."""
         return self.friction or self.events
+
+    @property
+    def liner(self) -> bool:
+        """Ball-liner contacts of some kind: the shell, lifter faces and corners, or end walls."""
+        return self.shell or self.segments or self.endwalls
 
     @property
     def sum_parts(self) -> int:

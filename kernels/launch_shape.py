@@ -6,8 +6,8 @@ at 167 registers fits one block (12.5 % occupancy, Nsight Compute on an H100,
 ``benchmarks/gpu_ncu.py``), at 128 two.  A latency-bound kernel (the step waits on its loads)
 runs faster the more threads hide each other's waits.
 
-``kernel_options(name, capped)`` gives the ``wp.kernel`` arguments of kernel ``name`` ("step",
-"rows", "build"): no cap, or with ``capped`` (``Features.register_caps``, a GPU grid of many
+``kernel_options(name, capped)`` gives the ``wp.kernel`` arguments of kernel ``name`` (a key of
+``REGISTER_CAPS``): no cap, or with ``capped`` (``Features.register_caps``, a GPU grid of many
 balls) the cap of ``REGISTER_CAPS``.  The CPU ignores them (a CPU launch has no register file).
 The environment variable ``WARPMILL_CUDA_KERNELS`` overrides both for benchmarks, e.g.
 ``step=96,rows=64`` (the register cap, 0 for none); ``WARPMILL_CUDA_BLOCKS``, e.g.
@@ -30,7 +30,8 @@ import os
 REGISTER_CAPS = {"step": 128, "rows": 64, "build": 0, "liner": 128, "bulk": 64}
 """Registers a thread of each kernel for a GPU grid of many balls (0: no cap): the step at 128
 (2 blocks of 256 threads a multiprocessor, against one at the 2D step's 167 or the 3D step's
-254), the row pass at 64 (4 blocks, against 3 at its 68).  The rebuild's kernel takes 38."""
+254), the row pass at 64 (4 blocks, against 3 at its 68).  The rebuild's kernel takes 38.  With
+``Features.liner_pass`` (off by default) the liner pass at 128 and the step after it ("bulk") at 64."""
 
 REGISTER_RANGE = (24, 255)
 ENV = "WARPMILL_CUDA_KERNELS"
@@ -63,6 +64,7 @@ def parse_caps(text: str) -> dict:
         out[name] = regs
     return out
 
+
 CAPPED_BLOCKS = {"step": 128, "rows": 64}
 """Threads a block of the capped kernels' launches (Warp's 256 otherwise).  On one H100
 (2026-12-25, ``benchmarks/results_h100_gpu_lane_sum_2026-12-25.log``, with the lane sum): the 3D
@@ -85,6 +87,7 @@ def launch_blocks(text: str | None = None) -> dict:
             raise ValueError(f"{BLOCK_ENV}: {name} threads a block = {threads}: allowed a multiple of 32 in [32, 1024]")
         out[name] = threads
     return out
+
 
 def cap_of(name: str, capped: bool = False) -> int:
     """The register cap of kernel ``name`` (0: none), the environment's if it names it."""

@@ -40,7 +40,6 @@ def make_step_funcs(feat: Features):
     liner_rotation, _set_rotation = make_liner_rotation(feat)
 
     T = make_types(feat)
-    has_liner = feat.shell or feat.segments or feat.endwalls
     vec4 = wp.types.vector(4, dtype=float_t)
 
     @wp.func
@@ -120,7 +119,7 @@ def make_step_funcs(feat: Features):
         wc = state_in.wc[i]
         acc = row_forces(i, w, xi, vc, wc, ri, mi, model.world_length[w], flag_slot, t_now, model, state_in, nlist,
                          acc_out, sums)
-        if wp.static(has_liner):
+        if wp.static(feat.liner):
             if near_liner(i, w, xi, ri, model, walls):
                 acc = f.ball_liner(i, w, xi, vc, wc, ri, mi, state_in.liner_cs[w], float_t(model.world_omega[w]),
                                    model.material[w * 2 + PAIR_BALL_LINER], model, walls, acc_out, flag_slot, t_now,
@@ -244,5 +243,5 @@ def make_step_funcs(feat: Features):
 @functools.cache
 def make_liner_pass(feat: Features):
     """The liner pass kernel of ``Features.liner_pass`` (None for a scene without a liner)."""
-    return make_step_funcs(feat)[2] if (feat.shell or feat.segments or feat.endwalls) else None
+    return make_step_funcs(feat)[2] if feat.liner else None
 

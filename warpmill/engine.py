@@ -33,8 +33,7 @@ from .event_log import EventLog
 from .threads import Split
 from .model import Model, build_model, neighbor_build, per_world, rows_of_three
 from .flags import DRAIN_EVERY, LOOP_STEPS, FlagLooks
-from .gpu_defaults import (GPU_DEFAULTS, gpu_engine_defaults, gpu_lane_sum, gpu_liner_pass, gpu_pair_list,
-                           gpu_register_caps)
+from .gpu_defaults import GPU_DEFAULTS, gpu_engine_defaults, gpu_lane_sum, gpu_pair_list, gpu_register_caps
 from .launches import Launches
 from .rebuild import Rebuilds, make_cell_grid
 from .readout import ReadOut
@@ -104,7 +103,7 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
     with less traffic; default ``GPU_DEFAULTS["lane_sum"]``; the CPU and the other pair lists
     ignore it), ``liner_pass`` (a GPU gives the balls near the liner their forces in a pass of
     their own before the step, ``Features.liner_pass``: the same run bit for bit, a step kernel
-    of fewer registers; default ``gpu_liner_pass``, off on the CPU, where it runs when asked
+    of fewer registers; default ``GPU_DEFAULTS["liner_pass"]`` (off: measured slower), off on the CPU, where it runs when asked
     with a full list or lanes; a half list ignores it).  The GPU's defaults
     (``warpmill/gpu_defaults.py``, measured) of the last six can be set by the environment
     (``GPU_ENGINE_ENV``).
@@ -195,14 +194,13 @@ class Simulation(ReadOut, FlagLooks, Launches, Rebuilds):
         # a warp's shuffles add the lanes' sums: a GPU's row pass only (the CPU has no warps)
         off["lane_sum"] = bool(lane_sum) and not self.device.is_cpu and pair_list == "lanes"
         if liner_pass is None:
-            liner_pass = False if self.device.is_cpu else gpu_liner_pass(m.n_balls, env)
-        f0 = m.features
-        has_liner = "liner" not in compile_out and (f0.shell or f0.segments or f0.endwalls)
+            liner_pass = not self.device.is_cpu and env.get("liner_pass", GPU_DEFAULTS["liner_pass"])
+        feat = dataclasses.replace(m.features, **off)  # (compile_out's liner already taken out)
         # a pass of its own for the liner's contacts (a GPU's, to keep the step kernel's registers
         # few; on the CPU when asked, as its oracle): not with a half list, whose CPU launches of
         # several steps (kernels/two_threads.py) have no place for it
-        off["liner_pass"] = bool(liner_pass) and has_liner and pair_list != "half"
-        self.features: Features = dataclasses.replace(m.features, **off)
+        self.features: Features = dataclasses.replace(
+            feat, liner_pass=bool(liner_pass) and feat.liner and pair_list != "half")
         self.float_t = self.features.float_t
         self.vec3 = self.features.vec3
         if neighbor not in ("auto", "grid", "brute"):

@@ -17,7 +17,7 @@ GPU_ENGINE_CHOICES = {"pair_list": ("full", "lanes"), "device_loop": ("0", "1"),
 _PARSE = {"device_loop": lambda v: v == "1", "loop_steps": int, "register_caps": lambda v: v == "1",
           "lane_sum": lambda v: v == "1", "liner_pass": lambda v: v == "1"}
 """How a value of ``GPU_ENGINE_ENV`` becomes the keyword's (the others stay strings)."""
-GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows", "lane_sum": True}
+GPU_DEFAULTS = {"pair_list": "lanes", "device_loop": True, "list_layout": "rows", "lane_sum": True, "liner_pass": False}
 """The GPU's engine defaults, from ``benchmarks/gpu_lanes.py`` on an H200 (2026-12-20,
 ``benchmarks/results_h200_gpu_lanes_2026-12-20.log``; the study's 2d 10 and 30 mm batches, 36 worlds):
 the list split over lanes with the device's own loop took 14.8-15.0 and 19.6-20.4 us a step
@@ -31,7 +31,14 @@ start-up 525.0 against 571.3 us a step, the study's 2d 10 mm batch 16.6 against 
 collision events the row pass takes 3x as long (the study's 2d 30 mm batch, events on: 18.7
 against 6.6 us a launch in a graph, 36.6 against 24.6 a step; the 10 mm batch with events 19.7
 against 7.0; without events 5.5 against 5.3, ``benchmarks/gpu_lane_probe.py``), a cost not
-understood: so by default only where no events are logged."""
+understood: so by default only where no events are logged.
+
+``liner_pass`` (``Features.liner_pass``) is off: on one H100 (2026-12-25,
+``benchmarks/results_h100_gpu_liner_pass_2026-12-25.log``) the 3D mill of 998 844 balls at start-up
+took 509.8 us a step with the pass (capped at 128 registers) and 537.2 uncapped, against 496.4
+fused: the pass runs over every ball and most return after the near-liner test, which at the
+pass's registers costs more than the step kernel's fewer registers save.  A pass over a compact
+list of the balls that can reach the liner before the next rebuild is the untried next step."""
 GPU_LANES_MAX_BALLS = 50_000
 """A GPU lists the pairs of a 2D batch by lanes (``pair_list="lanes"``) below this many balls and
 in full rows at or above it; slabs and 3D mills by lanes at any size (``gpu_pair_list``).  Lanes
@@ -74,23 +81,6 @@ def gpu_lane_sum(env: dict, events: bool) -> bool:
     if "lane_sum" in env:
         return env["lane_sum"]
     return GPU_DEFAULTS["lane_sum"] and not events
-
-
-GPU_LINER_PASS_MIN_BALLS = 10**9
-"""A GPU gives the balls near the liner their forces in a pass of their own (``Features.liner_pass``)
-for a batch of this many balls or more: none, as measured.  On one H100 (2026-12-25,
-``benchmarks/results_h100_gpu_liner_pass_2026-12-25.log``) the 3D mill of 998 844 balls at start-up
-took 509.8 us a step with the pass (capped at 128 registers) and 537.2 uncapped, against 496.4
-fused: the pass runs over every ball and most return after the near-liner test, which at the
-pass's registers costs more than the step kernel's fewer registers save.  A pass over a compact
-list of the balls that can reach the liner before the next rebuild is the untried next step."""
-
-
-def gpu_liner_pass(n_balls: int, env: dict) -> bool:
-    """Whether a GPU batch of ``n_balls`` balls runs the liner pass (``GPU_ENGINE_ENV`` first)."""
-    if "liner_pass" in env:
-        return env["liner_pass"]
-    return n_balls >= GPU_LINER_PASS_MIN_BALLS
 
 
 def gpu_engine_defaults() -> dict:
